@@ -1,0 +1,372 @@
+"""Shortest collision-free paths on the field, reduced to waypoints for the spline.
+
+Method: a visibility graph. The configuration space of the robot disk is the field shrunk by
+``R = robot_radius + clearance`` at the walls, minus every rectangle grown by ``R`` (a rounded
+rectangle). A shortest path in it is a polyline that bends only around obstacles, so the graph's
+nodes are the corners of a polygon circumscribing each grown rectangle (``ARC_SIDES`` sides per
+full turn), and an edge joins two nodes whose segment keeps a distance of at least ``R`` from
+every rectangle (an exact segment-to-rectangle distance, not a test against the polygons). All
+pairs of shortest node-to-node paths are computed once per layout with
+``scipy.sparse.csgraph.shortest_path`` and cached; a query only tests which nodes the start and
+goal see and minimises ``|start - i| + D[i, j] + |j - goal|``.
+
+Why not A* on a grid: a grid path is up to 8 % (8-connected) longer than the true one, needs
+smoothing and pruning to become a few waypoints, and a fine grid over 5.6 m costs tens of
+milliseconds per query. The visibility graph is exact for polygons, yields the few bend points
+the spline needs natively, and its length exceeds the true shortest path around the rounded
+corners only by the circumscription, ``2 R (n/4) tan(pi/n) - R pi/2`` per quarter turn
+(0.02 m per 90 deg turn at R = 0.235 m, n = 8).
+
+The natural cubic spline through the bend points (over the waypoint index, SPEC section 6) can
+cut a corner or overshoot; it is sampled and checked against the obstacles with
+``robot_radius + spline_margin * clearance``, and where it violates the bound the polyline
+segment of that piece is split at its midpoint, a bounded number of times.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import CubicSpline
+from scipy.sparse.csgraph import shortest_path
+
+from robotino_gym.field.geometry import Boxes, Obstacle, local_segment_box_distance
+from robotino_gym.field.llsf import ROBOT_RADIUS, Field, LLSFField, Location
+
+__all__ = ["ARC_SIDES", "PlannedPath", "Task", "plan", "random_task", "spline_points"]
+
+FieldLike = Field | LLSFField
+
+ARC_SIDES = 8  # sides of the polygon circumscribing the disk of radius R, multiple of 4
+SAMPLE_SPACING = 0.01  # [m], spline samples for the obstacle check (chord length / piece)
+MAX_REFINEMENTS = 8  # rounds of midpoint insertion before giving up
+_TOL = 1e-9  # [m], geometric tolerance of the edge and node tests
+
+
+@dataclass(frozen=True, eq=False)
+class PlannedPath:
+    """Result of :func:`plan`.
+
+    Attributes
+    ----------
+    polyline:
+        ``(m, 2)`` shortest path [m]: start, the bend points, goal.
+    waypoints:
+        ``(k, 2)`` spline waypoints [m]: the polyline, with midpoints added where the spline
+        through the bend points alone came too close to an obstacle.
+    min_clearance:
+        Least distance [m] of the sampled spline to any obstacle surface.
+    nearest:
+        Name of the obstacle at ``min_clearance``.
+    """
+
+    polyline: NDArray[np.float64] = field(repr=False)
+    waypoints: NDArray[np.float64] = field(repr=False)
+    min_clearance: float
+    nearest: str
+
+    @property
+    def length(self) -> float:
+        """Polyline length [m] (the shortest path length; the spline is a little longer)."""
+        return float(np.sum(np.linalg.norm(np.diff(self.polyline, axis=0), axis=1)))
+
+    @property
+    def start(self) -> NDArray[np.float64]:
+        return self.polyline[0]
+
+    @property
+    def goal(self) -> NDArray[np.float64]:
+        return self.polyline[-1]
+
+
+@dataclass(frozen=True, eq=False)
+class Task:
+    """A transport task: two named locations and the planned path between them."""
+
+    start: str
+    goal: str
+    start_pose: Location
+    goal_pose: Location
+    path: PlannedPath
+
+    @property
+    def waypoints(self) -> NDArray[np.float64]:
+        return self.path.waypoints
+
+
+@dataclass(frozen=True, eq=False)
+class _Graph:
+    """The layout-dependent part of the planner, cached per (layout, R)."""
+
+    nodes: NDArray[np.float64]  # (V, 2) [m]
+    dist: NDArray[np.float64]  # (V, V) shortest node-to-node path lengths [m], inf if none
+    pred: NDArray[np.int32]  # (V, V) predecessors, -9999 if none
+
+
+def _polygon_nodes(boxes: Boxes, inflate: float) -> NDArray[np.float64]:
+    """Corners of polygons circumscribing each rectangle grown by ``inflate``, ``(M*n, 2)``."""
+    n = ARC_SIDES
+    theta = (np.arange(n) + 0.5) * (2.0 * np.pi / n)
+    direction = np.stack((np.cos(theta), np.sin(theta)), axis=-1)  # (n, 2), none on an axis
+    local = np.sign(direction) * boxes.half[:, None, :] + inflate / math.cos(math.pi / n) * (
+        direction
+    )  # (M, n, 2)
+    c, s = boxes.cos[:, None], boxes.sin[:, None]
+    x = boxes.centers[:, None, 0] + c * local[..., 0] - s * local[..., 1]
+    y = boxes.centers[:, None, 1] + s * local[..., 0] + c * local[..., 1]
+    return np.stack((x, y), axis=-1).reshape(-1, 2)
+
+
+def _clear_of_boxes(a: ArrayLike, b: ArrayLike, boxes: Boxes, inflate: float) -> NDArray[np.bool_]:
+    """Whether segments ``a -> b`` ``(..., 2)`` keep at least ``inflate`` from every rectangle.
+
+    Only the (segment, rectangle) pairs whose segment passes within ``inflate`` plus the
+    rectangle's circumradius of its centre get the exact distance test.
+    """
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    shape = a.shape[:-1]
+    a, b = a.reshape(-1, 2), b.reshape(-1, 2)
+    if len(boxes) == 0 or a.shape[0] == 0:
+        return np.ones(shape, dtype=bool)
+    # Centre to segment distance, (N, M).
+    d = b - a
+    dd = np.einsum("ni,ni->n", d, d)
+    inv = np.divide(1.0, dd, out=np.zeros_like(dd), where=dd > 0.0)
+    ca = boxes.centers[None, :, :] - a[:, None, :]
+    t = np.clip(np.einsum("nmi,ni->nm", ca, d) * inv[:, None], 0.0, 1.0)
+    gap = ca - t[..., None] * d[:, None, :]
+    reach = inflate + np.hypot(boxes.half[:, 0], boxes.half[:, 1])
+    near_n, near_m = np.nonzero(np.einsum("nmi,nmi->nm", gap, gap) < reach**2)
+    clear = np.ones(a.shape[0], dtype=bool)
+    if near_n.size:
+        c, s = boxes.cos[near_m], boxes.sin[near_m]
+        ra = a[near_n] - boxes.centers[near_m]
+        rb = b[near_n] - boxes.centers[near_m]
+        la = np.stack((ra[:, 0] * c + ra[:, 1] * s, ra[:, 1] * c - ra[:, 0] * s), axis=-1)
+        lb = np.stack((rb[:, 0] * c + rb[:, 1] * s, rb[:, 1] * c - rb[:, 0] * s), axis=-1)
+        dist = local_segment_box_distance(la, lb, boxes.half[near_m])
+        clear[near_n[dist < inflate - _TOL]] = False
+    return clear.reshape(shape)
+
+
+@lru_cache(maxsize=32)
+def _graph(side: float, obstacles: tuple[Obstacle, ...], inflate: float) -> _Graph:
+    boxes = Boxes.from_obstacles(obstacles)
+    if len(boxes) == 0:
+        empty = np.zeros((0, 0))
+        return _Graph(np.zeros((0, 2)), empty, empty.astype(np.int32))
+    nodes = _polygon_nodes(boxes, inflate)
+    inside = np.all((nodes >= inflate - _TOL) & (nodes <= side - inflate + _TOL), axis=-1)
+    free = inside & np.all(boxes.signed_distance(nodes) >= inflate - _TOL, axis=-1)
+    nodes = nodes[free]
+    i, j = np.triu_indices(len(nodes), k=1)
+    visible = _clear_of_boxes(nodes[i], nodes[j], boxes, inflate)
+    i, j = i[visible], j[visible]
+    weights = np.zeros((len(nodes), len(nodes)))
+    weights[i, j] = np.linalg.norm(nodes[i] - nodes[j], axis=-1)
+    dist, pred = shortest_path(weights, method="D", directed=False, return_predecessors=True)
+    for a in (nodes, dist, pred):
+        a.setflags(write=False)
+    return _Graph(nodes, dist, pred)
+
+
+def _layout_graph(field_: FieldLike, inflate: float) -> _Graph:
+    return _graph(float(field_.side), tuple(field_.obstacles), float(inflate))
+
+
+def _check_endpoint(
+    which: str, point: ArrayLike, field_: FieldLike, inflate: float, robot_radius: float
+) -> NDArray[np.float64]:
+    p = np.asarray(point, dtype=float)
+    if p.shape not in ((2,), (3,)) or not np.all(np.isfinite(p)):
+        raise ValueError(
+            f"{which} must be a finite (x, y) or (x, y, heading) in metres, got {point!r}"
+        )
+    p = p[:2].copy()
+    side = field_.side
+    if not np.all((p >= 0.0) & (p <= side)):
+        raise ValueError(
+            f"{which} ({p[0]:.3f}, {p[1]:.3f}) is outside the field: x and y must be in "
+            f"[0, {side}] m"
+        )
+    d, k = field_.clearance(p)
+    if d < inflate - _TOL:
+        raise ValueError(
+            f"{which} ({p[0]:.3f}, {p[1]:.3f}) is inside obstacle {field_.obstacle_names[int(k)]} "
+            f"grown by the robot: {float(d):.3f} m from its surface, allowed >= {inflate:.3f} m "
+            f"(robot radius {robot_radius} + clearance {inflate - robot_radius:.3f})"
+        )
+    return p
+
+
+def _shortest_polyline(
+    field_: FieldLike, start: NDArray[np.float64], goal: NDArray[np.float64], inflate: float
+) -> NDArray[np.float64]:
+    boxes = field_.boxes
+    if _clear_of_boxes(start, goal, boxes, inflate):
+        return np.stack((start, goal))
+    graph = _layout_graph(field_, inflate)
+    nodes = graph.nodes
+    ends = np.stack((start, goal))[:, None, :]  # (2, 1, 2)
+    seen = _clear_of_boxes(ends, nodes[None, :, :], boxes, inflate)  # (2, V)
+    to_ends = np.linalg.norm(nodes[None, :, :] - ends, axis=-1)  # (2, V)
+    cost_s = np.where(seen[0], to_ends[0], np.inf)
+    cost_g = np.where(seen[1], to_ends[1], np.inf)
+    total = cost_s[:, None] + graph.dist + cost_g[None, :]
+    best = int(np.argmin(total)) if total.size else 0
+    if not total.size or not np.isfinite(total.flat[best]):
+        raise ValueError(
+            f"goal ({goal[0]:.3f}, {goal[1]:.3f}) is unreachable from start "
+            f"({start[0]:.3f}, {start[1]:.3f}) with robot radius plus clearance {inflate:.3f} m"
+        )
+    i, j = divmod(best, len(nodes))
+    chain = [j]
+    while chain[-1] != i:
+        chain.append(int(graph.pred[i, chain[-1]]))
+    return np.vstack((start, nodes[chain[::-1]], goal))
+
+
+def spline_points(waypoints: ArrayLike, spacing: float = SAMPLE_SPACING) -> NDArray[np.float64]:
+    """Dense samples of the natural cubic spline through ``waypoints`` over the index.
+
+    The same curve as :class:`robotino_gym.trajectory.SplinePath` (SPEC section 6): one natural
+    spline for x(k), one for y(k), ``k = 0..n-1``. Each piece gets ``ceil(1.5 chord / spacing)``
+    samples (at least 8); both ends included. Returns ``(N, 2)`` [m].
+    """
+    wp = np.asarray(waypoints, dtype=float)
+    chord = np.linalg.norm(np.diff(wp, axis=0), axis=-1)
+    per_piece = np.maximum(np.ceil(1.5 * chord / spacing).astype(int), 8)
+    starts = np.repeat(np.arange(len(chord)), per_piece)
+    offsets = np.arange(per_piece.sum()) - np.repeat(np.cumsum(per_piece) - per_piece, per_piece)
+    k = np.append(starts + offsets / np.repeat(per_piece, per_piece), len(chord))
+    if len(wp) == 2:
+        return wp[0] + k[:, None] * (wp[1] - wp[0])
+    return CubicSpline(np.arange(len(wp)), wp, bc_type="natural")(k)
+
+
+def _refine(
+    field_: FieldLike, polyline: NDArray[np.float64], bound: float
+) -> tuple[NDArray[np.float64], float, str]:
+    wp = polyline
+    for _ in range(MAX_REFINEMENTS + 1):
+        samples = spline_points(wp)
+        d, k = field_.clearance(samples)
+        worst = int(np.argmin(d))
+        if d[worst] >= bound:
+            return wp, float(d[worst]), field_.obstacle_names[int(k[worst])]
+        # Split the violating pieces and their neighbours: an overshoot next to a sharp bend
+        # comes from the jump in chord length between a short and a long piece.
+        pieces = _sample_pieces(wp)
+        bad = np.unique(pieces[d < bound])
+        bad = np.unique(np.clip(np.concatenate((bad - 1, bad, bad + 1)), 0, len(wp) - 2))
+        mids = 0.5 * (wp[bad] + wp[bad + 1])
+        wp = np.insert(wp, bad + 1, mids, axis=0)
+    raise ValueError(
+        f"the spline through the path from ({polyline[0, 0]:.3f}, {polyline[0, 1]:.3f}) to "
+        f"({polyline[-1, 0]:.3f}, {polyline[-1, 1]:.3f}) still passes "
+        f"{float(d[worst]):.3f} m from {field_.obstacle_names[int(k[worst])]} after "
+        f"{MAX_REFINEMENTS} refinements, allowed >= {bound:.3f} m; raise the clearance"
+    )
+
+
+def _sample_pieces(wp: NDArray[np.float64]) -> NDArray[np.intp]:
+    chord = np.linalg.norm(np.diff(wp, axis=0), axis=-1)
+    per_piece = np.maximum(np.ceil(1.5 * chord / SAMPLE_SPACING).astype(int), 8)
+    return np.append(np.repeat(np.arange(len(chord)), per_piece), len(chord) - 1)
+
+
+def plan(
+    field: FieldLike,
+    start: ArrayLike,
+    goal: ArrayLike,
+    clearance: float = 0.05,
+    *,
+    robot_radius: float = ROBOT_RADIUS,
+    spline_margin: float = 0.5,
+) -> PlannedPath:
+    """Shortest collision-free path for the robot disk, and spline waypoints along it.
+
+    Parameters
+    ----------
+    field:
+        :class:`LLSFField` or a custom :class:`Field`.
+    start, goal:
+        ``(x, y)`` or ``(x, y, heading)`` [m]; the heading is ignored.
+    clearance:
+        Extra distance [m] kept between the robot and any obstacle by the shortest path,
+        in [0, 0.5].
+    robot_radius:
+        Radius of the robot disk [m], > 0.
+    spline_margin:
+        Fraction of ``clearance`` that the spline must keep as well, in [0, 1]: the spline may
+        come as close as ``robot_radius + spline_margin * clearance``.
+
+    Returns
+    -------
+    PlannedPath
+
+    Raises
+    ------
+    ValueError
+        Start or goal outside the field or within ``robot_radius + clearance`` of an obstacle
+        (named), goal unreachable, or a spline that cannot be made clear.
+    """
+    if not (np.isfinite(clearance) and 0.0 <= clearance <= 0.5):
+        raise ValueError(f"clearance must be in [0, 0.5] m, got {clearance}")
+    if not (np.isfinite(robot_radius) and robot_radius > 0.0):
+        raise ValueError(f"robot_radius must be a finite length > 0 m, got {robot_radius}")
+    if not (np.isfinite(spline_margin) and 0.0 <= spline_margin <= 1.0):
+        raise ValueError(f"spline_margin must be in [0, 1], got {spline_margin}")
+    inflate = float(robot_radius + clearance)
+    p0 = _check_endpoint("start", start, field, inflate, robot_radius)
+    p1 = _check_endpoint("goal", goal, field, inflate, robot_radius)
+    if np.array_equal(p0, p1):
+        raise ValueError(f"goal must differ from start, both are ({p0[0]:.3f}, {p0[1]:.3f})")
+    polyline = _shortest_polyline(field, p0, p1, inflate)
+    polyline.setflags(write=False)
+    waypoints, least, nearest = _refine(field, polyline, robot_radius + spline_margin * clearance)
+    waypoints.setflags(write=False)
+    return PlannedPath(polyline, waypoints, least, nearest)
+
+
+def random_task(
+    field: FieldLike,
+    rng: np.random.Generator,
+    clearance: float = 0.05,
+    *,
+    names: tuple[str, ...] | None = None,
+    robot_radius: float = ROBOT_RADIUS,
+) -> Task:
+    """Pick two distinct named locations uniformly, plan between them.
+
+    Parameters
+    ----------
+    field:
+        Field with ``locations``.
+    rng:
+        Source of randomness.
+    clearance, robot_radius:
+        As in :func:`plan`.
+    names:
+        Locations to choose from, default all of ``field.locations``.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    locations = field.locations
+    pool = tuple(locations) if names is None else tuple(names)
+    unknown = [n for n in pool if n not in locations]
+    if unknown or len(pool) < 2:
+        raise ValueError(
+            f"names must hold at least 2 of the field's locations {sorted(locations)}, "
+            f"got {list(pool)}"
+        )
+    a, b = rng.choice(len(pool), size=2, replace=False)
+    start, goal = pool[int(a)], pool[int(b)]
+    path = plan(
+        field, locations[start][:2], locations[goal][:2], clearance, robot_radius=robot_radius
+    )
+    return Task(start, goal, locations[start], locations[goal], path)

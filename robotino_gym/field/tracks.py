@@ -1,0 +1,270 @@
+"""Track files: named waypoint lists with a speed and acceleration limit.
+
+Format (JSON, metres, m/s, m/s^2, field frame)::
+
+    {"tracks": [{"name": "lane_change", "waypoints": [[0.6, 1.12], [1.8, 1.0], ...],
+                 "v_max": 0.5, "a_max": 0.35}]}
+
+:func:`load_tracks` validates everything and names the track (index and name), the field and the
+offending value in its errors; :func:`check_track` tests the track's spline against the walls and
+machines of a field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+import os
+import tempfile
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robotino_gym.field.llsf import ROBOT_RADIUS, Field, LLSFField
+from robotino_gym.field.planner import spline_points
+
+__all__ = ["Track", "check_track", "example_tracks", "load_tracks", "save_tracks"]
+
+FieldLike = Field | LLSFField
+TRACK_KEYS = ("name", "waypoints", "v_max", "a_max")
+MIN_STEP = 1e-6  # [m], consecutive waypoints closer than this count as duplicates
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def _positive(where: str, key: str, value: Any, unit: str) -> float:
+    if not _is_real(value) or not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{where}: {key} must be a finite number > 0 {unit}, got {value!r}")
+    return float(value)
+
+
+def _waypoints(where: str, value: Any, side: float | None) -> tuple[tuple[float, float], ...]:
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if not isinstance(value, (list, tuple)):
+        raise ValueError(
+            f"{where}: waypoints must be a list of [x, y] pairs, got {type(value).__name__}"
+        )
+    if len(value) < 2:
+        raise ValueError(f"{where}: waypoints must hold at least 2 points, got {len(value)}")
+    points: list[tuple[float, float]] = []
+    for j, p in enumerate(value):
+        if isinstance(p, np.ndarray):
+            p = p.tolist()
+        if not (isinstance(p, (list, tuple)) and len(p) == 2 and all(_is_real(c) for c in p)):
+            raise ValueError(f"{where}: waypoints[{j}] must be a pair [x, y] of numbers, got {p!r}")
+        if not all(math.isfinite(c) for c in p):
+            raise ValueError(f"{where}: waypoints[{j}] must be finite, got {list(p)!r}")
+        if side is not None and not all(0.0 <= c <= side for c in p):
+            raise ValueError(
+                f"{where}: waypoints[{j}] = {list(p)!r} is outside the field: x and y must be "
+                f"in [0, {side}] m"
+            )
+        if points and math.dist(points[-1], p) < MIN_STEP:
+            raise ValueError(
+                f"{where}: waypoints[{j}] = {list(p)!r} repeats waypoints[{j - 1}]; consecutive "
+                f"waypoints must be at least {MIN_STEP} m apart"
+            )
+        points.append((float(p[0]), float(p[1])))
+    return tuple(points)
+
+
+@dataclass(frozen=True)
+class Track:
+    """A named test track.
+
+    Parameters
+    ----------
+    name:
+        Non-empty label.
+    waypoints:
+        At least two ``(x, y)`` [m], field frame, no consecutive duplicates.
+    v_max:
+        Peak speed of the velocity profile [m/s], > 0.
+    a_max:
+        Peak acceleration [m/s^2], > 0.
+    """
+
+    name: str
+    waypoints: tuple[tuple[float, float], ...]
+    v_max: float
+    a_max: float
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.name, str) and self.name):
+            raise ValueError(f"track name must be a non-empty string, got {self.name!r}")
+        where = f"track {self.name!r}"
+        object.__setattr__(self, "waypoints", _waypoints(where, self.waypoints, None))
+        object.__setattr__(self, "v_max", _positive(where, "v_max", self.v_max, "m/s"))
+        object.__setattr__(self, "a_max", _positive(where, "a_max", self.a_max, "m/s^2"))
+
+    @property
+    def points(self) -> NDArray[np.float64]:
+        """Waypoints as an ``(n, 2)`` array [m]."""
+        return np.array(self.waypoints, dtype=float)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "waypoints": [list(p) for p in self.waypoints],
+            "v_max": self.v_max,
+            "a_max": self.a_max,
+        }
+
+
+def _parse(data: Any, source: str, side: float) -> list[Track]:
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{source}: the top level must be an object with key 'tracks'")
+    extra = sorted(set(data) - {"tracks"})
+    if "tracks" not in data or extra:
+        raise ValueError(
+            f"{source}: the top level must have exactly the key 'tracks', got keys {sorted(data)}"
+        )
+    raw = data["tracks"]
+    if not isinstance(raw, list) or not raw:
+        raise ValueError(f"{source}: 'tracks' must be a non-empty list, got {raw!r:.80}")
+    tracks: list[Track] = []
+    for i, entry in enumerate(raw):
+        name = entry.get("name") if isinstance(entry, Mapping) else None
+        where = f"{source}: tracks[{i}]" + (f" ({name!r})" if isinstance(name, str) else "")
+        if not isinstance(entry, Mapping):
+            raise ValueError(f"{where} must be an object, got {type(entry).__name__}")
+        missing = [k for k in TRACK_KEYS if k not in entry]
+        unknown = sorted(set(entry) - set(TRACK_KEYS))
+        if missing or unknown:
+            raise ValueError(
+                f"{where}: keys must be {list(TRACK_KEYS)}; missing {missing}, unknown {unknown}"
+            )
+        if not (isinstance(name, str) and name):
+            raise ValueError(f"{where}: name must be a non-empty string, got {name!r}")
+        if name in (t.name for t in tracks):
+            raise ValueError(f"{where}: name {name!r} is used by an earlier track")
+        tracks.append(
+            Track(
+                name=name,
+                waypoints=_waypoints(where, entry["waypoints"], side),
+                v_max=_positive(where, "v_max", entry["v_max"], "m/s"),
+                a_max=_positive(where, "a_max", entry["a_max"], "m/s^2"),
+            )
+        )
+    return tracks
+
+
+def load_tracks(
+    source: str | os.PathLike[str] | Mapping[str, Any], field: FieldLike | None = None
+) -> list[Track]:
+    """Read and validate a track file (a path) or an already parsed mapping.
+
+    Parameters
+    ----------
+    source:
+        Path of a JSON file, or the parsed mapping ``{"tracks": [...]}``.
+    field:
+        Waypoints must lie in ``[0, field.side]^2``; default :class:`LLSFField`.
+
+    Raises
+    ------
+    ValueError
+        Malformed JSON, missing or unknown keys, wrong types, fewer than 2 waypoints,
+        consecutive duplicates, NaN or inf, waypoints outside the field, v_max or a_max <= 0,
+        duplicate names. The message names the file, the track (index and name) and the value.
+    """
+    side = float((field or LLSFField()).side)
+    if isinstance(source, Mapping):
+        return _parse(source, "tracks", side)
+    if not isinstance(source, (str, os.PathLike)):
+        raise ValueError(
+            f"source must be a path or a mapping {{'tracks': [...]}}, got {type(source).__name__}"
+        )
+    path = Path(source)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ValueError(f"track file {str(path)!r} cannot be read: {exc}") from exc
+    try:
+        data = json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise ValueError(
+            f"track file {str(path)!r} is not valid JSON: {exc.msg} at line {exc.lineno} "
+            f"column {exc.colno}"
+        ) from exc
+    except ValueError as exc:
+        raise ValueError(f"track file {str(path)!r}: {exc}") from exc
+    return _parse(data, str(path), side)
+
+
+def _reject_constant(name: str) -> float:
+    # JSON has no NaN or Infinity; Python's json module accepts them unless told otherwise.
+    raise ValueError(f"{name} is not allowed, every number must be finite")
+
+
+def example_tracks() -> list[Track]:
+    """The packaged example tracks (``robotino_gym/field/data/examples.json``)."""
+    text = resources.files("robotino_gym.field").joinpath("data/examples.json").read_text("utf-8")
+    return _parse(json.loads(text), "examples.json", LLSFField().side)
+
+
+def save_tracks(tracks: Iterable[Track], path: str | os.PathLike[str]) -> None:
+    """Write tracks as JSON, atomically (a temporary file in the same folder, then a rename)."""
+    tracks = list(tracks)
+    bad = [i for i, t in enumerate(tracks) if not isinstance(t, Track)]
+    if bad or not tracks:
+        raise ValueError(f"tracks must be a non-empty sequence of Track, bad entries at {bad}")
+    names = [t.name for t in tracks]
+    if len(set(names)) != len(names):
+        raise ValueError(f"tracks: names must be unique, got {names}")
+    path = Path(path)
+    text = json.dumps({"tracks": [t.to_dict() for t in tracks]}, indent=1) + "\n"
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def check_track(
+    track: Track, field: FieldLike | None = None, robot_radius: float = ROBOT_RADIUS
+) -> float:
+    """Check that the robot disk can follow the track's spline without touching anything.
+
+    The spline is the natural cubic spline over the waypoint index (SPEC section 6), sampled
+    every 0.01 m of chord length or finer.
+
+    Returns
+    -------
+    The least distance [m] between the spline and any wall or machine surface.
+
+    Raises
+    ------
+    ValueError
+        If that distance is below ``robot_radius``; names the track and the obstacle.
+    """
+    if not isinstance(track, Track):
+        raise ValueError(f"track must be a Track, got {type(track).__name__}")
+    if not (np.isfinite(robot_radius) and robot_radius >= 0.0):
+        raise ValueError(f"robot_radius must be a finite length >= 0 m, got {robot_radius}")
+    field = LLSFField() if field is None else field
+    samples = spline_points(track.points)
+    d, k = field.clearance(samples)
+    worst = int(np.argmin(d))
+    if d[worst] < robot_radius:
+        x, y = samples[worst]
+        raise ValueError(
+            f"track {track.name!r}: its spline passes {float(d[worst]):.3f} m from "
+            f"{field.obstacle_names[int(k[worst])]} at ({x:.3f}, {y:.3f}); the robot needs "
+            f">= {robot_radius} m (its radius)"
+        )
+    return float(d[worst])

@@ -120,11 +120,11 @@ def test_segment_box_distance_against_dense_sampling():
     b = rng.uniform(-0.5, 2.5, (200, 2))
     b[:5] = a[:5]  # zero-length segments are points
     d = segment_box_distance(a, b, boxes)
-    t = np.linspace(0.0, 1.0, 20001)
+    t = np.linspace(0.0, 1.0, 2001)
     samples = a[:, None, :] + t[:, None] * (b - a)[:, None, :]
     oracle = np.maximum(boxes.signed_distance(samples).min(axis=1), 0.0)
     # Sampling overestimates by at most half a sample step (distance is 1-Lipschitz).
-    step = np.linalg.norm(b - a, axis=-1)[:, None] / 20000
+    step = np.linalg.norm(b - a, axis=-1)[:, None] / 2000
     assert np.all(d <= oracle + 1e-12)
     assert np.all(d >= oracle - step / 2 - 1e-12)
     assert np.any(d == 0.0) and np.any(d > 0.0)

@@ -56,6 +56,19 @@ def test_random_tasks_are_collision_free(seed):
         check_path(field, task.path)
 
 
+def test_waypoints_make_a_valid_spline_path():
+    # SplinePath rejects splines whose tangent reverses; the planner grades the waypoint spacing
+    # so that none does.
+    trajectory = pytest.importorskip("robotino_gym.trajectory")
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        field = LLSFField.random(rng)
+        for _ in range(20):
+            task = random_task(field, rng)
+            path = trajectory.SplinePath(task.waypoints)
+            assert path.length >= task.path.length - 1e-9
+
+
 def test_random_task_is_deterministic_per_seed():
     field = LLSFField()
     a = random_task(field, np.random.default_rng(7))

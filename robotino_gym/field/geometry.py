@@ -11,7 +11,8 @@ distances are negative inside.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -86,10 +87,10 @@ class Boxes:
     """
 
     names: tuple[str, ...]
-    centers: NDArray[np.float64] = field(repr=False)  # (M, 2) [m]
-    half: NDArray[np.float64] = field(repr=False)  # (M, 2) half depth, half width [m]
-    cos: NDArray[np.float64] = field(repr=False)  # (M,)
-    sin: NDArray[np.float64] = field(repr=False)  # (M,)
+    centers: NDArray[np.float64] = dataclasses.field(repr=False)  # (M, 2) [m]
+    half: NDArray[np.float64] = dataclasses.field(repr=False)  # (M, 2) half depth, half width [m]
+    cos: NDArray[np.float64] = dataclasses.field(repr=False)  # (M,)
+    sin: NDArray[np.float64] = dataclasses.field(repr=False)  # (M,)
 
     @classmethod
     def from_obstacles(cls, obstacles: tuple[Obstacle, ...]) -> Boxes:

@@ -18,15 +18,21 @@ corners only by the circumscription, ``2 R (n/4) tan(pi/n) - R pi/2`` per quarte
 (0.02 m per 90 deg turn at R = 0.235 m, n = 8).
 
 The natural cubic spline through the bend points (over the waypoint index, SPEC section 6) can
-cut a corner or overshoot; it is sampled and checked against the obstacles with
-``robot_radius + spline_margin * clearance``, and where it violates the bound the polyline
-segment of that piece is split at its midpoint, a bounded number of times.
+cut a corner, overshoot, or turn back where a short piece sits between long ones. So the polyline
+is first graded (segments longer than ``CHORD_RATIO`` times a neighbour are halved), then the
+spline is sampled and checked against the obstacles with ``robot_radius + spline_margin *
+clearance`` and for reversing tangents (the test :class:`robotino_gym.trajectory.SplinePath`
+applies); faulty pieces and their neighbours are split at their midpoints, a bounded number of
+times. Every added waypoint lies on the collision-free polyline. The check evaluates
+``scipy.interpolate.CubicSpline`` over the index directly: the same curve as ``SplinePath``,
+without building its arc-length table.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -44,6 +50,7 @@ FieldLike = Field | LLSFField
 ARC_SIDES = 8  # sides of the polygon circumscribing the disk of radius R, multiple of 4
 SAMPLE_SPACING = 0.01  # [m], spline samples for the obstacle check (chord length / piece)
 MAX_REFINEMENTS = 8  # rounds of midpoint insertion before giving up
+CHORD_RATIO = 2.0  # longest allowed ratio of neighbouring waypoint spacings, see _grade
 _TOL = 1e-9  # [m], geometric tolerance of the edge and node tests
 
 
@@ -56,16 +63,17 @@ class PlannedPath:
     polyline:
         ``(m, 2)`` shortest path [m]: start, the bend points, goal.
     waypoints:
-        ``(k, 2)`` spline waypoints [m]: the polyline, with midpoints added where the spline
-        through the bend points alone came too close to an obstacle.
+        ``(k, 2)`` spline waypoints [m]: the polyline with points added on it, to even out the
+        spacing and where the spline through the bend points alone came too close to an
+        obstacle.
     min_clearance:
         Least distance [m] of the sampled spline to any obstacle surface.
     nearest:
         Name of the obstacle at ``min_clearance``.
     """
 
-    polyline: NDArray[np.float64] = field(repr=False)
-    waypoints: NDArray[np.float64] = field(repr=False)
+    polyline: NDArray[np.float64] = dataclasses.field(repr=False)
+    waypoints: NDArray[np.float64] = dataclasses.field(repr=False)
     min_clearance: float
     nearest: str
 
@@ -230,6 +238,15 @@ def _shortest_polyline(
     return np.vstack((start, nodes[chain[::-1]], goal))
 
 
+def _index_samples(chord: NDArray[np.float64], spacing: float) -> tuple[NDArray, NDArray]:
+    """Sample parameters ``k`` over the index and the piece each belongs to."""
+    per_piece = np.maximum(np.ceil(1.5 * chord / spacing).astype(int), 8)
+    piece = np.repeat(np.arange(len(chord)), per_piece)
+    first = np.repeat(np.cumsum(per_piece) - per_piece, per_piece)
+    k = piece + (np.arange(per_piece.sum()) - first) / np.repeat(per_piece, per_piece)
+    return np.append(k, len(chord)), np.append(piece, len(chord) - 1)
+
+
 def spline_points(waypoints: ArrayLike, spacing: float = SAMPLE_SPACING) -> NDArray[np.float64]:
     """Dense samples of the natural cubic spline through ``waypoints`` over the index.
 
@@ -238,45 +255,79 @@ def spline_points(waypoints: ArrayLike, spacing: float = SAMPLE_SPACING) -> NDAr
     samples (at least 8); both ends included. Returns ``(N, 2)`` [m].
     """
     wp = np.asarray(waypoints, dtype=float)
-    chord = np.linalg.norm(np.diff(wp, axis=0), axis=-1)
-    per_piece = np.maximum(np.ceil(1.5 * chord / spacing).astype(int), 8)
-    starts = np.repeat(np.arange(len(chord)), per_piece)
-    offsets = np.arange(per_piece.sum()) - np.repeat(np.cumsum(per_piece) - per_piece, per_piece)
-    k = np.append(starts + offsets / np.repeat(per_piece, per_piece), len(chord))
+    k, _ = _index_samples(np.linalg.norm(np.diff(wp, axis=0), axis=-1), spacing)
     if len(wp) == 2:
         return wp[0] + k[:, None] * (wp[1] - wp[0])
     return CubicSpline(np.arange(len(wp)), wp, bc_type="natural")(k)
 
 
+def _grade(wp: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Halve every polyline segment longer than ``CHORD_RATIO`` times a neighbouring one.
+
+    Over the waypoint index the spline moves one piece per unit of k whatever its length, so a
+    short piece between long ones makes it brake, overshoot or even turn back (a cusp). The
+    inserted points lie on the polyline.
+    """
+    for _ in range(64):
+        chord = np.linalg.norm(np.diff(wp, axis=0), axis=-1)
+        neighbour = np.minimum(np.append(np.inf, chord[:-1]), np.append(chord[1:], np.inf))
+        long = np.flatnonzero(chord > CHORD_RATIO * neighbour)
+        if not long.size:
+            break
+        wp = np.insert(wp, long + 1, 0.5 * (wp[long] + wp[long + 1]), axis=0)
+    return wp
+
+
+def _spline_faults(
+    field_: FieldLike, wp: NDArray[np.float64], bound: float
+) -> tuple[NDArray[np.intp], float, str]:
+    """Pieces of the spline closer than ``bound`` to an obstacle or turning back; least distance.
+
+    The turn-back test is :class:`robotino_gym.trajectory.SplinePath`'s: the tangents at 16
+    steps per piece must not reverse (a negative dot product) or vanish.
+    """
+    chord = np.linalg.norm(np.diff(wp, axis=0), axis=-1)
+    k, piece = _index_samples(chord, SAMPLE_SPACING)
+    n = len(chord)
+    if n == 1:
+        samples = wp[0] + k[:, None] * (wp[1] - wp[0])
+        reversed_ = np.zeros(0, dtype=np.intp)
+    else:
+        spline = CubicSpline(np.arange(n + 1), wp, bc_type="natural")
+        samples = spline(k)
+        k_tab = np.linspace(0.0, n, 16 * n + 1)
+        tangent = spline(k_tab, 1)
+        turn = np.sum(tangent[1:] * tangent[:-1], axis=-1)
+        speed = np.hypot(tangent[1:, 0], tangent[1:, 1])
+        bad_k = k_tab[1:][(turn <= 0.0) | (speed <= 0.0)]
+        reversed_ = np.minimum(bad_k.astype(np.intp), n - 1)
+    d, index = field_.clearance(samples)
+    worst = int(np.argmin(d))
+    faults = np.unique(np.concatenate((piece[d < bound], reversed_)))
+    return faults, float(d[worst]), field_.obstacle_names[int(index[worst])]
+
+
 def _refine(
     field_: FieldLike, polyline: NDArray[np.float64], bound: float
 ) -> tuple[NDArray[np.float64], float, str]:
-    wp = polyline
+    wp = _grade(polyline)
     for _ in range(MAX_REFINEMENTS + 1):
-        samples = spline_points(wp)
-        d, k = field_.clearance(samples)
-        worst = int(np.argmin(d))
-        if d[worst] >= bound:
-            return wp, float(d[worst]), field_.obstacle_names[int(k[worst])]
-        # Split the violating pieces and their neighbours: an overshoot next to a sharp bend
-        # comes from the jump in chord length between a short and a long piece.
-        pieces = _sample_pieces(wp)
-        bad = np.unique(pieces[d < bound])
-        bad = np.unique(np.clip(np.concatenate((bad - 1, bad, bad + 1)), 0, len(wp) - 2))
-        mids = 0.5 * (wp[bad] + wp[bad + 1])
-        wp = np.insert(wp, bad + 1, mids, axis=0)
+        faults, least, nearest = _spline_faults(field_, wp, bound)
+        if not faults.size:
+            return wp, least, nearest
+        # Split the faulty pieces and their neighbours, then grade again.
+        split = np.unique(np.clip(np.concatenate((faults - 1, faults, faults + 1)), 0, len(wp) - 2))
+        wp = _grade(np.insert(wp, split + 1, 0.5 * (wp[split] + wp[split + 1]), axis=0))
+    fault = (
+        f"passes {least:.3f} m from {nearest} (allowed >= {bound:.3f} m)"
+        if least < bound
+        else "turns back on itself (a cusp)"
+    )
     raise ValueError(
         f"the spline through the path from ({polyline[0, 0]:.3f}, {polyline[0, 1]:.3f}) to "
-        f"({polyline[-1, 0]:.3f}, {polyline[-1, 1]:.3f}) still passes "
-        f"{float(d[worst]):.3f} m from {field_.obstacle_names[int(k[worst])]} after "
-        f"{MAX_REFINEMENTS} refinements, allowed >= {bound:.3f} m; raise the clearance"
+        f"({polyline[-1, 0]:.3f}, {polyline[-1, 1]:.3f}) still {fault} after "
+        f"{MAX_REFINEMENTS} refinements; raise the clearance"
     )
-
-
-def _sample_pieces(wp: NDArray[np.float64]) -> NDArray[np.intp]:
-    chord = np.linalg.norm(np.diff(wp, axis=0), axis=-1)
-    per_piece = np.maximum(np.ceil(1.5 * chord / SAMPLE_SPACING).astype(int), 8)
-    return np.append(np.repeat(np.arange(len(chord)), per_piece), len(chord) - 1)
 
 
 def plan(

@@ -2,7 +2,11 @@
 
 import itertools
 import math
+import re
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -243,3 +247,17 @@ def test_bad_endpoints(start, goal, match):
 def test_bad_parameters(kwargs, match):
     with pytest.raises(ValueError, match=match):
         plan(LLSFField(), (1.0, 1.0), (4.0, 4.0), **kwargs)
+
+
+def test_benchmark_script_smoke():
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run(
+        [sys.executable, "-m", "benchmarks.plan_task", "--tasks", "20", "--warmup", "2"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
+    ).stdout
+    medians = [float(m) for m in re.findall(r"median ([0-9.]+) ms", out)]
+    assert len(medians) == 2 and 0.0 < medians[0] <= medians[1] < 100.0, out

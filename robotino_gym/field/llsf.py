@@ -177,6 +177,11 @@ class Field(_FieldQueries):
 
     def __post_init__(self) -> None:
         _check_side(self.side)
+        object.__setattr__(self, "obstacles", tuple(self.obstacles))
+        object.__setattr__(self, "named_locations", tuple(self.named_locations))
+        bad = [i for i, o in enumerate(self.obstacles) if not isinstance(o, Obstacle)]
+        if bad:
+            raise ValueError(f"obstacles must all be Obstacle instances, not at indices {bad}")
         names = [o.name for o in self.obstacles]
         if len(set(names)) != len(names):
             raise ValueError(f"obstacles: names must be unique, got {names}")
@@ -238,7 +243,7 @@ class LLSFField(_FieldQueries):
         units += [(name, (x, y), math.radians(f)) for name, (x, y, f) in FIXED_UNITS.items()]
         return tuple(Obstacle(name, xy, MACHINE_SIZE, facing) for name, xy, facing in units)
 
-    @cached_property
+    @property
     def zones(self) -> dict[str, Zone]:
         """Floor markings [m], rulebook 2012 drawing (not obstacles)."""
         top = self.side - STRIP
@@ -252,7 +257,7 @@ class LLSFField(_FieldQueries):
             "express_slot": Zone(3.55, 5.35, 3.65, 5.45),
         }
 
-    @cached_property
+    @property
     def locations(self) -> dict[str, Location]:
         """Robot poses of transport tasks: name -> ``Location(x, y, heading)``.
 

@@ -1,0 +1,83 @@
+"""Robotino model: parameters, kinematics, inner wheel-speed loop, plants and odometry."""
+
+from robotino_gym.model.calibration import fit_first_order, step_response
+from robotino_gym.model.kinematics import (
+    DRIVE_ANGLES,
+    body_to_world,
+    body_twist,
+    integrate_pose,
+    inverse_kinematic_matrix,
+    kinematic_matrix,
+    motor_rpm,
+    motor_speeds,
+    rotation_matrix,
+    twist_from_motor_speeds,
+    wheel_speeds,
+    world_to_body,
+    wrap_angle,
+)
+from robotino_gym.model.odometry import (
+    LaserLocalisation,
+    encoder_counts,
+    odometry_displacement,
+    odometry_step,
+)
+from robotino_gym.model.params import RANDOMISED_FIELDS, RobotinoParams
+from robotino_gym.model.plants import (
+    PLANTS,
+    POSE,
+    TWIST,
+    WHEEL_ANGLES,
+    FirstOrderPlant,
+    KinematicPlant,
+    MotorPlant,
+    Plant,
+    make_plant,
+    randomise_plant,
+    rigid_body_derivative,
+)
+from robotino_gym.model.wheel_controller import (
+    FIRMWARE_RATE,
+    DiscretePID,
+    FirmwareController,
+    PIDState,
+)
+
+__all__ = [
+    "DRIVE_ANGLES",
+    "FIRMWARE_RATE",
+    "PLANTS",
+    "POSE",
+    "RANDOMISED_FIELDS",
+    "TWIST",
+    "WHEEL_ANGLES",
+    "DiscretePID",
+    "FirmwareController",
+    "FirstOrderPlant",
+    "KinematicPlant",
+    "LaserLocalisation",
+    "MotorPlant",
+    "PIDState",
+    "Plant",
+    "RobotinoParams",
+    "body_to_world",
+    "body_twist",
+    "encoder_counts",
+    "fit_first_order",
+    "integrate_pose",
+    "inverse_kinematic_matrix",
+    "kinematic_matrix",
+    "make_plant",
+    "motor_rpm",
+    "motor_speeds",
+    "odometry_displacement",
+    "odometry_step",
+    "randomise_plant",
+    "rigid_body_derivative",
+    "rotation_matrix",
+    "step_response",
+    "twist_from_motor_speeds",
+    "wheel_speeds",
+    "world_to_body",
+    "wrap_angle",
+]

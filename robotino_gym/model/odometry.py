@@ -1,0 +1,123 @@
+"""Wheel odometry from quantised encoders, and optional absolute (laser-like) corrections.
+
+The Robotino counts 2000 increments per motor revolution (REC ``controld2.conf``). Odometry
+turns count increments into wheel travel, into a body displacement through ``T^-1``
+(:func:`~robotino_gym.model.kinematics.body_twist`) and into a pose update. It is exact
+(up to quantisation) while the wheels roll without slip, and drifts when they slip.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from robotino_gym.model import kinematics
+from robotino_gym.model.params import RobotinoParams
+
+
+def encoder_counts(
+    wheel_angles: ArrayLike, resolution: int = 2000, exact: bool = False
+) -> NDArray[np.int64] | NDArray[np.float64]:
+    """Encoder counts ``floor(theta resolution / 2 pi)`` of cumulative motor angles [rad].
+
+    With ``exact=True`` the counts are not quantised (float), for an ideal-encoder comparison.
+    """
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)):
+        raise ValueError(f"resolution must be a positive int, got {resolution!r}")
+    if resolution <= 0:
+        raise ValueError(f"resolution must be a positive int, got {resolution!r}")
+    theta = np.asarray(wheel_angles, dtype=float)
+    if not np.all(np.isfinite(theta)):
+        raise ValueError("wheel_angles must be finite")
+    counts = theta * (resolution / (2.0 * math.pi))
+    return counts if exact else np.floor(counts).astype(np.int64)
+
+
+def odometry_displacement(
+    counts_prev: ArrayLike, counts_now: ArrayLike, params: RobotinoParams | None = None
+) -> NDArray[np.float64]:
+    """Body-frame displacement ``(dx, dy, dphi)`` ``(..., 3)`` between two encoder readings.
+
+    Count increments -> motor angles -> wheel travel ``r / i`` (2.7) -> ``T^-1`` (2.21).
+    Divided by the interval it is the measured mean body twist.
+    """
+    p = RobotinoParams() if params is None else params
+    increments = np.asarray(counts_now, dtype=float) - np.asarray(counts_prev, dtype=float)
+    per_count = 2.0 * math.pi / p.encoder_resolution * p.wheel_radius / p.gear_ratio
+    travel = increments * np.asarray(per_count, dtype=float)[..., None]
+    return kinematics.body_twist(travel, p)
+
+
+def odometry_step(
+    pose_est: ArrayLike,
+    counts_prev: ArrayLike,
+    counts_now: ArrayLike,
+    params: RobotinoParams | None = None,
+) -> NDArray[np.float64]:
+    """Dead-reckoning update of ``pose_est`` ``(..., 3)`` from two encoder readings ``(..., 3)``.
+
+    The body displacement of :func:`odometry_displacement` is driven along the arc of constant
+    twist over the interval (the midpoint-heading rule with its chord-length correction
+    ``sinc(dphi / 2)``).
+    """
+    displacement = odometry_displacement(counts_prev, counts_now, params)
+    return kinematics.integrate_pose(pose_est, displacement, 1.0)
+
+
+@dataclass(frozen=True)
+class LaserLocalisation:
+    """Absolute pose fixes at a low rate with Gaussian noise, blended into the estimate.
+
+    Parameters
+    ----------
+    rate : float
+        Fixes per second [Hz] (the thesis' laser localisation is not real-time capable).
+    noise_std : (3,) floats
+        Standard deviations of ``x, y`` [m] and ``phi`` [rad].
+    blend : float
+        Weight of a fix in (0, 1]; 1 resets the estimate to the fix.
+    """
+
+    rate: float = 10.0  # [Hz]
+    noise_std: tuple[float, float, float] = (0.02, 0.02, 0.02)  # [m, m, rad]
+    blend: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate) and self.rate > 0):
+            raise ValueError(f"rate must be > 0 (Hz), got {self.rate!r}")
+        std = np.asarray(self.noise_std, dtype=float)
+        if std.shape != (3,) or not np.all(np.isfinite(std)) or np.any(std < 0):
+            raise ValueError(f"noise_std must be three finite values >= 0, got {self.noise_std!r}")
+        if not 0 < self.blend <= 1:
+            raise ValueError(f"blend must be in (0, 1], got {self.blend!r}")
+
+    @property
+    def period(self) -> float:
+        """Time between fixes [s]."""
+        return 1.0 / self.rate
+
+    def is_due(self, time: float, dt: float) -> bool:
+        """Whether a fix arrives in the control period ``(time - dt, time]``."""
+        eps = 1e-9
+        return math.floor(time * self.rate + eps) != math.floor((time - dt) * self.rate + eps)
+
+    def measure(self, true_pose: ArrayLike, rng: np.random.Generator) -> NDArray[np.float64]:
+        """A noisy fix of ``true_pose`` ``(..., 3)``."""
+        pose = np.asarray(true_pose, dtype=float)
+        return pose + rng.normal(0.0, 1.0, size=pose.shape) * np.asarray(self.noise_std)
+
+    def correct(self, pose_est: ArrayLike, fix: ArrayLike) -> NDArray[np.float64]:
+        """Move the estimate by ``blend`` towards ``fix`` (heading difference wrapped)."""
+        est = np.asarray(pose_est, dtype=float)
+        diff = np.asarray(fix, dtype=float) - est
+        diff[..., 2] = kinematics.wrap_angle(diff[..., 2])
+        return est + self.blend * diff
+
+    def update(
+        self, pose_est: ArrayLike, true_pose: ArrayLike, rng: np.random.Generator
+    ) -> NDArray[np.float64]:
+        """Measure ``true_pose`` and correct ``pose_est`` with the fix."""
+        return self.correct(pose_est, self.measure(true_pose, rng))

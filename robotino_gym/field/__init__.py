@@ -17,7 +17,14 @@ from robotino_gym.field.llsf import (
     Zone,
 )
 from robotino_gym.field.planner import PlannedPath, Task, plan, random_task, spline_points
-from robotino_gym.field.tracks import Track, check_track, example_tracks, load_tracks, save_tracks
+from robotino_gym.field.tracks import (
+    Track,
+    check_track,
+    example_tracks,
+    load_tracks,
+    save_tracks,
+    thesis_tracks,
+)
 
 __all__ = [
     "APPROACH_DISTANCE",
@@ -41,5 +48,6 @@ __all__ = [
     "save_tracks",
     "segment_box_distance",
     "spline_points",
+    "thesis_tracks",
     "wall_distance",
 ]

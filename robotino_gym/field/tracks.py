@@ -212,6 +212,23 @@ def example_tracks() -> list[Track]:
     return _parse(json.loads(text), "examples.json", LLSFField().side)
 
 
+def thesis_tracks() -> list[Track]:
+    """Three test tracks of high curvature, designed like the thesis' (appendix C).
+
+    The thesis gives its tracks only as figures; these are this package's own, on the LLSF 2012
+    field with the default facings (``robotino_gym/field/data/thesis.json``), all driven at the
+    thesis' settings (0.5 m/s, 0.35 m/s^2):
+
+    * ``thesis_1_slalom``: a slalom between M4, M5 and M6 along the middle row, 4.71 m, smallest
+      radius of curvature 0.18 m;
+    * ``thesis_2_loop``: a closed loop around M5, 4.91 m, smallest radius 0.20 m;
+    * ``thesis_3_double_hairpin``: a hairpin below M8, then one above the gap between M8 and
+      M9, 5.43 m, smallest radius 0.30 m.
+    """
+    text = resources.files("robotino_gym.field").joinpath("data/thesis.json").read_text("utf-8")
+    return _parse(json.loads(text), "thesis.json", LLSFField().side)
+
+
 def save_tracks(tracks: Iterable[Track], path: str | os.PathLike[str]) -> None:
     """Write tracks as JSON, atomically (a temporary file in the same folder, then a rename)."""
     tracks = list(tracks)

@@ -1,0 +1,148 @@
+"""Observation, action scaling and reward of the Robotino environments, as pure functions.
+
+Every function takes arrays with any leading batch shape, so the single environment and the batch
+environment share one implementation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robotino_gym.model.kinematics import world_to_body, wrap_angle
+
+#: Absolute bound of every observation component (they are normalised to roughly [-1, 1]; the
+#: bound leaves room for large errors before the clip).
+OBS_BOUND = 10.0
+#: Scale of the preview points' body-frame offsets [m].
+PREVIEW_SCALE = 1.0
+#: Position error that costs one unit of the tracking reward per step [m].
+POSITION_SCALE = 0.02
+#: Heading error that costs one unit of the heading reward per step [rad].
+HEADING_SCALE = 0.05
+
+
+@dataclass(frozen=True)
+class Scales:
+    """Physical scales that map observations and actions to [-1, 1]."""
+
+    position: float  # [m], the config's max_deviation
+    speed: float  # [m/s], robot translation limit
+    yaw_rate: float  # [rad/s], robot rotation limit
+
+    @property
+    def twist(self) -> NDArray[np.float64]:
+        return np.array([self.speed, self.speed, self.yaw_rate])
+
+
+def observation_size(preview_points: int, action_dim: int) -> int:
+    """Length of the observation vector (see the env docstring for the layout)."""
+    return 3 + 3 + 3 + 3 * preview_points + 3 + action_dim
+
+
+def build_observation(
+    est_pose: NDArray,
+    measured_twist: NDArray,
+    ref_pose: NDArray,
+    ref_velocity: NDArray,
+    preview_poses: NDArray,
+    path_error: NDArray,
+    progress: NDArray,
+    prev_action: NDArray,
+    scales: Scales,
+) -> NDArray[np.float32]:
+    """The normalised observation vector.
+
+    Parameters
+    ----------
+    est_pose, ref_pose:
+        ``(..., 3)`` estimated and reference world pose.
+    measured_twist:
+        ``(..., 3)`` measured body twist.
+    ref_velocity:
+        ``(..., 3)`` reference world velocity and yaw rate (feed-forward).
+    preview_poses:
+        ``(..., K, 3)`` upcoming reference poses.
+    path_error:
+        ``(..., 2)`` signed lateral offset from the path (left positive) [m] and heading error
+        to the path tangent [rad], at the estimated pose.
+    progress:
+        ``(...,)`` fraction of the reference done, 0 to 1.
+    prev_action:
+        ``(..., n)`` previous action in [-1, 1].
+    """
+    phi = est_pose[..., 2]
+    diff = ref_pose - est_pose
+    e_xy = world_to_body(diff[..., :2], phi)
+    e_phi = wrap_angle(diff[..., 2])
+    ff = world_to_body(ref_velocity, phi)
+    rel = preview_poses - est_pose[..., None, :]
+    prev_xy = world_to_body(rel[..., :2], phi[..., None])
+    prev_phi = wrap_angle(rel[..., 2])
+    twist_scale = scales.twist
+    parts = [
+        e_xy / scales.position,
+        (e_phi / np.pi)[..., None],
+        ff / twist_scale,
+        measured_twist / twist_scale,
+        np.concatenate([prev_xy / PREVIEW_SCALE, (prev_phi / np.pi)[..., None]], axis=-1).reshape(
+            *preview_poses.shape[:-2], -1
+        ),
+        (path_error[..., 0] / scales.position)[..., None],
+        (path_error[..., 1] / np.pi)[..., None],
+        np.asarray(progress, dtype=float)[..., None],
+        prev_action,
+    ]
+    obs = np.concatenate(parts, axis=-1)
+    return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+
+def reward_terms(
+    tracking_error: NDArray,
+    heading_error: NDArray,
+    action: NDArray,
+    prev_action: NDArray,
+    progress_delta: NDArray,
+    time_fraction: float | NDArray,
+    success: NDArray,
+    failure: NDArray,
+) -> dict[str, NDArray[np.float64]]:
+    """Unweighted reward terms of one step (each ``(...,)``).
+
+    ``tracking``: ``-e / POSITION_SCALE`` with ``e`` the tracking error [m] (to the time-indexed
+    reference for SplineTracking, the path deviation for PathFollowing); ``heading``:
+    ``-|e_phi| / HEADING_SCALE``; ``action_rate``: ``-mean((a - a_prev)^2)``; ``progress``: the
+    fraction of the path length gained this step; ``time``: ``-dt / planned_time``; ``success``
+    and ``failure``: 1 on the step that ends the episode that way, else 0 (failure enters with a
+    minus sign).
+    """
+    e = np.asarray(tracking_error, dtype=float)
+    return {
+        "tracking": -e / POSITION_SCALE,
+        "heading": -np.abs(heading_error) / HEADING_SCALE,
+        "action_rate": -np.mean((action - prev_action) ** 2, axis=-1),
+        "progress": np.asarray(progress_delta, dtype=float),
+        "time": -np.broadcast_to(np.asarray(time_fraction, dtype=float), e.shape).copy(),
+        "success": np.asarray(success, dtype=float),
+        "failure": -np.asarray(failure, dtype=float),
+    }
+
+
+def total_reward(terms: dict[str, NDArray], weights: dict[str, float]) -> NDArray[np.float64]:
+    """Weighted sum of reward terms."""
+    total = 0.0
+    for name, value in terms.items():
+        total = total + weights[name] * value
+    return np.asarray(total, dtype=float)
+
+
+def check_action(action: object, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    """Validate an action: right shape, finite; finite values outside [-1, 1] are clipped."""
+    a = np.asarray(action, dtype=float)
+    if a.shape != shape:
+        raise ValueError(f"action must have shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"action must be finite (no NaN or inf), got {a}")
+    return np.clip(a, -1.0, 1.0)

@@ -1,0 +1,174 @@
+"""Where an episode's task comes from: planned LLSF transport tasks or track files.
+
+A :class:`TaskSource` turns the config's ``tasks`` setting into a reference for each episode,
+drawing everything random from the Generator it is given (the env's ``np_random``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from robotino_gym.field import (
+    LLSFField,
+    Track,
+    check_track,
+    example_tracks,
+    load_tracks,
+    random_task,
+    thesis_tracks,
+)
+from robotino_gym.trajectory import (
+    CurvatureLimitedProfile,
+    RampProfile,
+    ReferenceTrajectory,
+    SinoidProfile,
+    SplinePath,
+)
+
+#: Path speed and acceleration of planned LLSF tasks when the config gives none (thesis 6.2).
+DEFAULT_V_MAX = 0.5  # [m/s]
+DEFAULT_A_MAX = 0.35  # [m/s^2]
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One episode's task: the field it is driven on and its reference."""
+
+    name: str
+    field: LLSFField
+    reference: ReferenceTrajectory
+    v_max: float
+    a_max: float
+
+    @property
+    def path(self) -> SplinePath:
+        return self.reference.path
+
+    @property
+    def duration(self) -> float:
+        return float(self.reference.duration)
+
+
+def make_reference(
+    waypoints: Any, v_max: float, a_max: float, profile: str, reparam: str = "exact"
+) -> ReferenceTrajectory:
+    """Spline through ``waypoints``, the named velocity profile along it, and their reference."""
+    path = SplinePath(waypoints, reparam=reparam)
+    if profile == "sinoid":
+        prof = SinoidProfile(path.length, v_max, a_max)
+    elif profile == "ramp":
+        prof = RampProfile(path.length, v_max, a_max)
+    elif profile == "curvature":
+        prof = CurvatureLimitedProfile(path, v_max, a_max)
+    else:
+        raise ValueError(f"profile must be one of ['sinoid', 'ramp', 'curvature'], got {profile!r}")
+    return ReferenceTrajectory(path, prof)
+
+
+def _draw(value: Any, rng: np.random.Generator) -> float:
+    """A number as it is, or a uniform draw from a ``(low, high)`` range."""
+    if isinstance(value, (int, float)):
+        return float(value)
+    lo, hi = value
+    return float(lo) if lo == hi else float(rng.uniform(lo, hi))
+
+
+class TaskSource:
+    """Episode tasks for a config: ``"llsf"``, ``"examples"``, ``"thesis"``, a file or a list.
+
+    Track sources are loaded and checked against the default field once, at construction; a
+    track that passes too close to a wall or machine raises ``ValueError`` naming both.
+    """
+
+    def __init__(
+        self,
+        tasks: Any,
+        *,
+        v_max: Any,
+        a_max: Any,
+        profile: str,
+        reparam: str,
+        randomize_facings: bool,
+        clearance: float,
+    ) -> None:
+        self.v_max = v_max
+        self.a_max = a_max
+        self.profile = profile
+        self.reparam = reparam
+        self.randomize_facings = randomize_facings
+        self.clearance = clearance
+        self.field = LLSFField()
+        self.tracks: list[Track] | None
+        if isinstance(tasks, str) and tasks == "llsf":
+            self.tracks = None
+            return
+        if isinstance(tasks, str) and tasks == "examples":
+            tracks = example_tracks()
+        elif isinstance(tasks, str) and tasks == "thesis":
+            tracks = thesis_tracks()
+        elif isinstance(tasks, (str, os.PathLike)):
+            tracks = load_tracks(tasks)
+        else:
+            items = list(tasks)
+            if all(isinstance(t, Track) for t in items):
+                tracks = items
+            else:
+                tracks = load_tracks(
+                    {"tracks": [t if isinstance(t, Mapping) else _track_dict(t) for t in items]}
+                )
+        for track in tracks:
+            check_track(track, self.field)
+        self.tracks = list(tracks)
+
+    @property
+    def track_names(self) -> list[str]:
+        return [] if self.tracks is None else [t.name for t in self.tracks]
+
+    def sample(self, rng: np.random.Generator, track: int | str | None = None) -> Episode:
+        """Draw the next episode's task.
+
+        ``track`` (an index or a name) picks a track of a track source instead of a random one.
+        """
+        if self.tracks is None:
+            if track is not None:
+                raise ValueError("option 'track' is only valid for track sources, not tasks='llsf'")
+            field = LLSFField.random(rng) if self.randomize_facings else self.field
+            task = random_task(field, rng, clearance=self.clearance)
+            v = _draw(DEFAULT_V_MAX if self.v_max is None else self.v_max, rng)
+            a = _draw(DEFAULT_A_MAX if self.a_max is None else self.a_max, rng)
+            reference = make_reference(task.waypoints, v, a, self.profile, self.reparam)
+            return Episode(f"{task.start}->{task.goal}", field, reference, v, a)
+        chosen = self._pick(rng, track)
+        v = _draw(chosen.v_max if self.v_max is None else self.v_max, rng)
+        a = _draw(chosen.a_max if self.a_max is None else self.a_max, rng)
+        reference = make_reference(chosen.waypoints, v, a, self.profile, self.reparam)
+        return Episode(chosen.name, self.field, reference, v, a)
+
+    def _pick(self, rng: np.random.Generator, track: int | str | None) -> Track:
+        assert self.tracks is not None
+        if track is None:
+            return self.tracks[int(rng.integers(len(self.tracks)))]
+        if isinstance(track, (int, np.integer)) and not isinstance(track, bool):
+            if not 0 <= track < len(self.tracks):
+                raise ValueError(
+                    f"option 'track' index must be in [0, {len(self.tracks) - 1}], got {track}"
+                )
+            return self.tracks[int(track)]
+        for t in self.tracks:
+            if t.name == track:
+                return t
+        raise ValueError(
+            f"option 'track' must be an index or one of {self.track_names}, got {track!r}"
+        )
+
+
+def _track_dict(track: Any) -> dict:
+    raise ValueError(
+        f"tasks list items must be Track objects or mappings with name, waypoints, v_max, a_max; "
+        f"got {type(track).__name__}"
+    )

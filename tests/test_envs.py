@@ -1,0 +1,300 @@
+"""Gymnasium environments: registration, checkers, spaces, determinism, hostile use."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import robotino_gym
+from robotino_gym.control import CascadeGains, cascade_twist_body
+from robotino_gym.envs import EnvConfig, SplineTrackingEnv
+from robotino_gym.envs.core import OBS_BOUND
+
+IDS = robotino_gym.ENV_IDS
+MODES = [
+    ("kinematic", "twist"),
+    ("kinematic", "wheel_speed"),
+    ("kinematic", "residual"),
+    ("first_order", "twist"),
+    ("first_order", "wheel_speed"),
+    ("first_order", "residual"),
+    ("motor", "twist"),
+    ("motor", "wheel_speed"),
+    ("motor", "voltage"),
+    ("motor", "residual"),
+]
+
+
+def make(env_id: str, **kwargs):
+    return gym.make(env_id, **kwargs)
+
+
+def test_registered_idempotently():
+    import importlib
+
+    importlib.reload(robotino_gym)
+    for env_id in IDS:
+        assert env_id in gym.registry
+
+
+def test_make_in_fresh_subprocess():
+    code = (
+        "import gymnasium as gym\n"
+        "env = gym.make('robotino_gym:robotino_gym/SplineTracking-v0')\n"
+        "obs, info = env.reset(seed=1)\n"
+        "print(obs.shape)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().startswith("(")
+
+
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize(("plant", "action"), MODES)
+def test_gymnasium_checker(env_id, plant, action):
+    from gymnasium.utils.env_checker import check_env
+
+    env = make(env_id, plant=plant, action=action, tasks="examples")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped, skip_render_check=True)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize(("plant", "action"), MODES)
+def test_sb3_checker(env_id, plant, action):
+    from stable_baselines3.common.env_checker import check_env
+
+    env = make(env_id, plant=plant, action=action, tasks="examples")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped, warn=True)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_vector_modes(env_id):
+    for mode in ("sync", "async"):
+        envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode, tasks="examples")
+        obs, _ = envs.reset(seed=3)
+        assert obs.shape == (2, *envs.single_observation_space.shape)
+        for _ in range(5):
+            obs, rew, term, trunc, _ = envs.step(envs.action_space.sample())
+            assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew))
+        envs.close()
+
+
+def _rollout(env_id: str, seed: int, steps: int = 60, **kwargs):
+    env = make(env_id, **kwargs)
+    env.action_space.seed(seed)
+    obs, info = env.reset(seed=seed)
+    out = [obs.tobytes()]
+    for _ in range(steps):
+        obs, r, term, trunc, info = env.step(env.action_space.sample())
+        out += [
+            obs.tobytes(),
+            repr(r),
+            repr(term),
+            repr(trunc),
+            repr(sorted(info["reward_terms"].items())),
+        ]
+        if term or trunc:
+            obs, info = env.reset()
+            out.append(obs.tobytes())
+    return out
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_same_seed_same_rollout(env_id):
+    a = _rollout(env_id, 7, disturbances="realistic")
+    b = _rollout(env_id, 7, disturbances="realistic")
+    c = _rollout(env_id, 8, disturbances="realistic")
+    assert a == b
+    assert a != c
+
+
+def test_same_rollout_across_processes():
+    code = (
+        "import hashlib, gymnasium as gym, robotino_gym, numpy as np\n"
+        "env = gym.make('robotino_gym/SplineTracking-v0', disturbances='realistic')\n"
+        "env.action_space.seed(5); obs, _ = env.reset(seed=5); h = hashlib.sha256(obs.tobytes())\n"
+        "for _ in range(50):\n"
+        "    obs, r, te, tr, info = env.step(env.action_space.sample())\n"
+        "    h.update(obs.tobytes()); h.update(np.float64(r).tobytes())\n"
+        "print(h.hexdigest())\n"
+    )
+    runs = {
+        subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, check=True
+        ).stdout
+        for _ in range(2)
+    }
+    assert len(runs) == 1
+
+
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("clone", [pickle.loads, copy.deepcopy])
+def test_pickle_and_deepcopy_mid_episode(env_id, clone):
+    env = make(env_id, disturbances="realistic", plant="motor")
+    env.action_space.seed(0)
+    env.reset(seed=11)
+    for _ in range(10):
+        env.step(env.action_space.sample())
+    twin = clone(pickle.dumps(env.unwrapped)) if clone is pickle.loads else clone(env.unwrapped)
+    actions = [env.action_space.sample() for _ in range(20)]
+    for a in actions:
+        o1, r1, t1, u1, _ = env.unwrapped.step(a)
+        o2, r2, t2, u2, _ = twin.step(a)
+        assert np.array_equal(o1, o2) and r1 == r2 and t1 == t2 and u1 == u2
+        if t1 or u1:
+            break
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_action_raises(bad):
+    env = make(IDS[0])
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([0.0, bad, 0.0], dtype=np.float32))
+
+
+def test_wrong_shape_action_raises():
+    env = SplineTrackingEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(4, dtype=np.float32))
+
+
+def test_out_of_range_action_is_clipped():
+    a = SplineTrackingEnv(tasks="examples")
+    b = SplineTrackingEnv(tasks="examples")
+    a.reset(seed=1)
+    b.reset(seed=1)
+    oa = a.step(np.array([5.0, -3.0, 2.0], dtype=np.float32))[0]
+    ob = b.step(np.array([1.0, -1.0, 1.0], dtype=np.float32))[0]
+    assert np.array_equal(oa, ob)
+
+
+def test_step_before_reset_and_after_end():
+    env = SplineTrackingEnv(tasks="examples", max_deviation=0.01)
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(np.zeros(3, dtype=np.float32))
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, term, trunc, info = env.step(np.ones(3, dtype=np.float32))
+        done = term or trunc
+    assert "episode_metrics" in info
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(np.zeros(3, dtype=np.float32))
+
+
+def test_reset_options():
+    env = SplineTrackingEnv(tasks="examples")
+    _, info = env.reset(seed=0, options={"track": "around_m9"})
+    assert info["task"] == "around_m9"
+    _, info = env.reset(options={"track": 0})
+    assert info["task"] == "lane_change"
+    with pytest.raises(ValueError, match="allowed"):
+        env.reset(options={"trak": 0})
+    with pytest.raises(ValueError, match="track"):
+        env.reset(options={"track": "nope"})
+    with pytest.raises(ValueError, match="index"):
+        env.reset(options={"track": 7})
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"plant": "dynamic"}, "plant must be one of"),
+        ({"action": "force"}, "action must be one of"),
+        ({"action": "voltage"}, "voltage"),
+        ({"dt": 0.0}, "dt must be"),
+        ({"dt": 0.5}, "dt must be"),
+        ({"dt": float("nan")}, "dt must be"),
+        ({"v_max": -1.0}, "v_max"),
+        ({"v_max": (0.6, 0.3)}, "low <= high"),
+        ({"profile": "cubic"}, "profile must be one of"),
+        ({"tasks": "nowhere.json"}, "tasks"),
+        ({"disturbances": "harsh"}, "disturbances must be one of"),
+        ({"reward_weights": {"speed": 1.0}}, "unknown terms"),
+        ({"colour": "red"}, "unknown config fields"),
+        ({"latency_steps": -1}, "latency_steps"),
+    ],
+)
+def test_bad_config_raises(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        SplineTrackingEnv(**kwargs)
+
+
+def test_config_object_and_kwargs():
+    env = SplineTrackingEnv(config=EnvConfig(dt=0.01), plant="kinematic")
+    assert env.config.dt == 0.01 and env.config.plant == "kinematic"
+
+
+def test_observation_within_bounds_and_finite_under_random_actions():
+    rng = np.random.default_rng(0)
+    for env_id in IDS:
+        for plant, action in MODES:
+            env = make(env_id, plant=plant, action=action, disturbances="realistic")
+            env.action_space.seed(int(rng.integers(1 << 30)))
+            obs, _ = env.reset(seed=int(rng.integers(1 << 30)))
+            for _ in range(100):
+                obs, r, term, trunc, _ = env.step(env.action_space.sample())
+                assert np.all(np.isfinite(obs)) and np.isfinite(r)
+                assert np.all(np.abs(obs) <= OBS_BOUND)
+                if term or trunc:
+                    obs, _ = env.reset()
+
+
+def cascade_from_observation(obs: np.ndarray, env) -> np.ndarray:
+    """The cascade command computed from the observation alone (twist action)."""
+    s = env.unwrapped.scales
+    e = np.array([obs[0] * s.position, obs[1] * s.position, obs[2] * np.pi])
+    ff = obs[3:6] * s.twist
+    cmd = cascade_twist_body(
+        e, ff, CascadeGains(k_p=8.0, max_speed=s.speed, max_yaw_rate=s.yaw_rate)
+    )
+    return (cmd / s.twist).astype(np.float32)
+
+
+@pytest.mark.parametrize("track", ["lane_change", "around_m9", "insertion_to_delivery"])
+def test_cascade_drives_example_tracks_to_success(track):
+    env = make(IDS[0], tasks="examples")
+    obs, _ = env.reset(seed=0, options={"track": track})
+    done = False
+    while not done:
+        obs, _, term, trunc, info = env.step(cascade_from_observation(obs, env))
+        done = term or trunc
+    m = info["episode_metrics"]
+    assert info["is_success"], m
+    assert m["max_path_error_mm"] < 20.0
+    assert m["goal_error_mm"] < 1.04
+
+
+def test_residual_zero_action_equals_cascade():
+    a = make(IDS[0], tasks="examples", action="residual")
+    b = make(IDS[0], tasks="examples", action="twist")
+    oa, _ = a.reset(seed=4, options={"track": 1})
+    ob, _ = b.reset(seed=4, options={"track": 1})
+    for _ in range(200):
+        oa, ra, ta, ua, ia = a.step(np.zeros(3, dtype=np.float32))
+        ob, rb, tb, ub, ib = b.step(cascade_from_observation(ob, b))
+        np.testing.assert_allclose(ia["pose"], ib["pose"], atol=1e-5)
+        if ta or ua:
+            break
+
+
+def test_rgb_render():
+    env = make(IDS[0], render_mode="rgb_array", tasks="examples")
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 5  # not blank
+    env.close()

@@ -1,0 +1,544 @@
+"""Velocity profiles along the arc length s (thesis 3.3.2, SPEC section 6.4).
+
+Every profile gives closed forms of s(t), s_dot(t) = v(t) and s_ddot(t) = a(t), vectorised over
+t of any shape. Before t = 0 it rests at the start (s = 0); from t = duration on it rests at the end
+with s = length exactly. NaN or inf times raise ValueError.
+
+* :class:`SinoidProfile` - the thesis' profile, a = a_m sin^2(pi t / t_b) while accelerating.
+* :class:`RampProfile` - the thesis' comparison case, a trapezoid with constant acceleration.
+* :class:`CurvatureLimitedProfile` - beyond the thesis (its limitation 6.3): the speed is also
+  bounded along the path by lateral acceleration, wheel speeds and yaw rate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:
+    from robotino_gym.trajectory.spline import SplinePath
+
+__all__ = ["CurvatureLimitedProfile", "RampProfile", "SinoidProfile", "VelocityProfile"]
+
+# Defaults of the curvature-limited profile (robot constants, SPEC sections 2 and 5).
+WHEEL_DIRECTIONS = (150.0, 270.0, 30.0)  # [deg] drive directions Theta_j (2.12-2.14)
+WHEEL_DISTANCE = 0.132  # [m] centre to wheel l, REC controld2.conf rb
+WHEEL_SPEED_MAX = 1.0  # [m/s] wheel surface speed, about the nominal motor speed (SPEC 5)
+YAW_RATE_MAX = 7.0  # [rad/s] rotation limit from the nominal motor speed (SPEC 5)
+A_LAT_MAX = 0.5  # [m/s^2] lateral acceleration; design choice, well inside traction (mu g)
+
+
+@runtime_checkable
+class VelocityProfile(Protocol):
+    """What a reference trajectory needs from a profile."""
+
+    @property
+    def length(self) -> float: ...
+
+    @property
+    def duration(self) -> float: ...
+
+    @property
+    def v_peak(self) -> float: ...
+
+    def s(self, t: ArrayLike) -> NDArray: ...
+
+    def v(self, t: ArrayLike) -> NDArray: ...
+
+    def a(self, t: ArrayLike) -> NDArray: ...
+
+
+def _positive(name: str, value: float) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}") from exc
+    if not (math.isfinite(x) and x > 0.0):
+        raise ValueError(f"{name} must be a positive finite number (> 0), got {value!r}")
+    return x
+
+
+def _times(t: ArrayLike) -> NDArray:
+    t = np.asarray(t, dtype=float)
+    if not np.isfinite(t).all():
+        bad = t.ravel()[np.flatnonzero(~np.isfinite(t.ravel()))[0]]
+        raise ValueError(
+            f"t must be finite [s] (any real value; clamped to the profile), got {bad}"
+        )
+    return t
+
+
+@dataclass(frozen=True)
+class SinoidProfile:
+    """Sinusoidal ("sinoid") profile (3.38-3.48) with the short-path speed reduction (3.52).
+
+    Parameters
+    ----------
+    length
+        Path length s_e [m], > 0.
+    v_max
+        Desired speed v_m [m/s], > 0; lowered to sqrt(s_e a_m / 2) on short paths (3.52).
+    a_max
+        Peak acceleration a_m [m/s^2], > 0; the mean acceleration is a_m / 2.
+    """
+
+    length: float
+    v_max: float
+    a_max: float
+
+    def __post_init__(self) -> None:
+        for name in ("length", "v_max", "a_max"):
+            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+
+    @property
+    def v_peak(self) -> float:
+        """Cruise speed actually reached [m/s] (3.52)."""
+        return min(self.v_max, math.sqrt(0.5 * self.length * self.a_max))
+
+    @property
+    def accel_time(self) -> float:
+        """t_b = 2 v / a_m [s] (3.38), the duration of acceleration and of braking."""
+        return 2.0 * self.v_peak / self.a_max
+
+    @property
+    def duration(self) -> float:
+        """t_e = s_e / v + t_b [s] (3.39)."""
+        return self.length / self.v_peak + self.accel_time
+
+    def _phases(self, t: ArrayLike) -> tuple[NDArray, float, float, float]:
+        t_b = self.accel_time
+        t_e = self.duration
+        return np.minimum(np.maximum(_times(t), 0.0), t_e), t_b, t_e - t_b, t_e  # (3.40)
+
+    def s(self, t: ArrayLike) -> NDArray:
+        """Arc length s(t) [m]."""
+        t, t_b, t_v, t_e = self._phases(t)
+        a, v, w = self.a_max, self.v_peak, 2.0 * np.pi / t_b
+        acc = a * (0.25 * t**2 + t_b**2 / (8.0 * np.pi**2) * (np.cos(w * t) - 1.0))  # (3.43)
+        cruise = v * (t - t_b) + 0.25 * a * t_b**2  # (3.45), s(t_b) = a t_b^2 / 4
+        brake = (0.5 * a) * (
+            t_e * (t + t_b)
+            - 0.5 * (t**2 + t_e**2 + 2.0 * t_b**2)
+            + t_b**2 / (4.0 * np.pi**2) * (1.0 - np.cos(w * (t - t_v)))
+        )  # (3.48)
+        s = np.where(t <= t_b, acc, np.where(t <= t_v, cruise, brake))
+        return np.where(t >= t_e, self.length, s)
+
+    def v(self, t: ArrayLike) -> NDArray:
+        """Speed s_dot(t) [m/s]."""
+        t, t_b, t_v, t_e = self._phases(t)
+        a, w = self.a_max, 2.0 * np.pi / t_b
+
+        def ramp(x: NDArray) -> NDArray:  # (3.42)
+            return a * (0.5 * x - t_b / (4.0 * np.pi) * np.sin(w * x))
+
+        v = np.where(
+            t <= t_b, ramp(t), np.where(t <= t_v, self.v_peak, self.v_peak - ramp(t - t_v))
+        )  # (3.42), (3.44), (3.47)
+        return np.where(t >= t_e, 0.0, v)
+
+    def a(self, t: ArrayLike) -> NDArray:
+        """Acceleration s_ddot(t) [m/s^2]."""
+        t, t_b, t_v, t_e = self._phases(t)
+        pulse = self.a_max * np.sin(np.pi / t_b * t) ** 2  # (3.41)
+        brake = -self.a_max * np.sin(np.pi / t_b * (t - t_v)) ** 2  # (3.46)
+        a = np.where(t <= t_b, pulse, np.where(t <= t_v, 0.0, brake))
+        return np.where(t >= t_e, 0.0, a)
+
+
+@dataclass(frozen=True)
+class RampProfile:
+    """Trapezoidal profile, the thesis' comparison case (figure 3.6).
+
+    Constant acceleration a_m for t_b = v / a_m, cruise, constant braking; t_e = s_e / v + t_b.
+    On short paths the speed is lowered to sqrt(s_e a_m). The acceleration jumps (unbounded jerk).
+    """
+
+    length: float
+    v_max: float
+    a_max: float
+
+    def __post_init__(self) -> None:
+        for name in ("length", "v_max", "a_max"):
+            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+
+    @property
+    def v_peak(self) -> float:
+        """Cruise speed actually reached [m/s]."""
+        return min(self.v_max, math.sqrt(self.length * self.a_max))
+
+    @property
+    def accel_time(self) -> float:
+        """t_b = v / a_m [s]."""
+        return self.v_peak / self.a_max
+
+    @property
+    def duration(self) -> float:
+        """t_e = s_e / v + t_b [s]."""
+        return self.length / self.v_peak + self.accel_time
+
+    def _phases(self, t: ArrayLike) -> tuple[NDArray, float, float, float]:
+        t_b, t_e = self.accel_time, self.duration
+        return np.minimum(np.maximum(_times(t), 0.0), t_e), t_b, t_e - t_b, t_e
+
+    def s(self, t: ArrayLike) -> NDArray:
+        """Arc length s(t) [m]."""
+        t, t_b, t_v, t_e = self._phases(t)
+        a, v = self.a_max, self.v_peak
+        s = np.where(
+            t <= t_b,
+            0.5 * a * t**2,
+            np.where(t <= t_v, v * (t - 0.5 * t_b), self.length - 0.5 * a * (t_e - t) ** 2),
+        )
+        return np.where(t >= t_e, self.length, s)
+
+    def v(self, t: ArrayLike) -> NDArray:
+        """Speed s_dot(t) [m/s]."""
+        t, t_b, t_v, t_e = self._phases(t)
+        a = self.a_max
+        v = np.where(t <= t_b, a * t, np.where(t <= t_v, self.v_peak, a * (t_e - t)))
+        return np.where(t >= t_e, 0.0, v)
+
+    def a(self, t: ArrayLike) -> NDArray:
+        """Acceleration s_ddot(t) [m/s^2]; at the jumps the value of the later phase."""
+        t, t_b, t_v, t_e = self._phases(t)
+        a = np.where(t < t_b, self.a_max, np.where(t < t_v, 0.0, -self.a_max))
+        return np.where(t >= t_e, 0.0, a)
+
+
+# ------------------------------------------------------------------ curvature-limited profile
+# A "pulse" changes the speed from v0 by dv in time T = 2 |dv| / a_max with
+# a = a_max sin^2(pi tau), tau = t / T in [0, 1] - one half of the sinoid profile. In normalised
+# time its speed fraction is g(tau) and its distance fraction h(tau) (h(1) = 1/2), so it covers
+# (v0 + v1) T / 2 = |v1^2 - v0^2| / a_max: the distance of a constant-acceleration ramp with
+# a_max / 2. A cruise is a pulse with dv = 0 and any T > 0.
+
+
+def _g(tau: NDArray) -> NDArray:
+    return tau - np.sin(2.0 * np.pi * tau) / (2.0 * np.pi)
+
+
+def _h(tau: NDArray) -> NDArray:
+    return 0.5 * tau**2 + (np.cos(2.0 * np.pi * tau) - 1.0) / (4.0 * np.pi**2)
+
+
+class CurvatureLimitedProfile:
+    """Sinoid-shaped profile that also respects speed limits along a curved path.
+
+    Beyond the thesis (6.3). With the heading along the tangent the body twist is
+    (u, v, w) = s_dot (|r'|, 0, phi'), phi' = heading_rate(s); for the exact parametrisation
+    |r'| = 1 and phi' = kappa. The path speed s_dot is bounded at every s by
+
+    * translation: s_dot |r'| <= v_max,
+    * lateral acceleration: (s_dot |r'|)^2 |kappa| <= a_lat_max,
+    * yaw rate: s_dot |phi'| <= yaw_rate_max,
+    * wheels (2.11): s_dot |cos(Theta_j) |r'| + l phi'| <= wheel_speed_max for each wheel j,
+
+    and s_ddot by |a| <= a_max. The profile starts and ends at rest, its acceleration is
+    continuous and made of sinoid pulses a = +-a_max sin^2(pi tau) (as in :class:`SinoidProfile`),
+    and s, v, a are closed forms per segment, so s(duration) = length and the transport time is
+    exact.
+
+    Algorithm
+    ---------
+    1. The limit curve above is evaluated on cells of about `grid_step` along s (ends and middle
+       of each cell; the cell takes the smallest value).
+    2. Each cell's limit is rounded down to a geometric ladder of plateau speeds
+       v_max (1 - speed_resolution)^i; runs of equal rung form zones with a constant cap.
+    3. Junction speeds between zones (0 at both ends) start at the smaller neighbouring cap and are
+       lowered by a forward and a backward pass with the pulse's distance law
+       |w_{j+1}^2 - w_j^2| <= a_max * zone_length (exact, as for a ramp with a_max / 2).
+    4. In every zone the speed rises by one pulse from the entry speed to the highest speed the
+       zone allows (its cap, or what its length permits), cruises, and falls by one pulse to the
+       exit speed - the sinoid profile itself on one zone. Rises above the larger of entry and
+       exit speed by less than a quarter rung are skipped (no tiny pulses).
+       Every speed in a zone is below its cap, hence below the limit curve.
+    5. Pulses that follow each other without a cruise in the same direction are merged into one
+       pulse (same start, end, duration and distance, lower jerk) where the merged pulse stays
+       below the cell limits.
+
+    On a straight path (no binding limit but v_max) this is exactly :class:`SinoidProfile`. The
+    time lost against the limit curve is at most about one rung, `speed_resolution`, where a
+    limit binds.
+
+    Parameters
+    ----------
+    path
+        The path (its `derivatives` and `length` are used).
+    v_max, a_max
+        Translational speed [m/s] and peak path acceleration [m/s^2], as for SinoidProfile.
+    a_lat_max
+        Lateral (centripetal) acceleration limit [m/s^2].
+    wheel_speed_max
+        Wheel surface speed limit [m/s].
+    yaw_rate_max
+        Yaw rate limit [rad/s].
+    wheel_directions
+        Drive directions Theta_j of the wheels [deg] (SPEC 2: 150, 270, 30).
+    wheel_distance
+        Centre-to-wheel distance l [m] (SPEC 5: 0.132).
+    speed_resolution
+        Relative step between plateau speeds, in (0, 0.5].
+    grid_step
+        Cell size along s for the limit curve [m], > 0.
+    """
+
+    def __init__(
+        self,
+        path: SplinePath,
+        v_max: float,
+        a_max: float,
+        a_lat_max: float = A_LAT_MAX,
+        wheel_speed_max: float = WHEEL_SPEED_MAX,
+        yaw_rate_max: float = YAW_RATE_MAX,
+        *,
+        wheel_directions: tuple[float, ...] = WHEEL_DIRECTIONS,
+        wheel_distance: float = WHEEL_DISTANCE,
+        speed_resolution: float = 0.05,
+        grid_step: float = 0.01,
+    ) -> None:
+        self._path = path
+        self._v_max = _positive("v_max", v_max)
+        self._a_max = _positive("a_max", a_max)
+        self._a_lat_max = _positive("a_lat_max", a_lat_max)
+        self._wheel_speed_max = _positive("wheel_speed_max", wheel_speed_max)
+        self._yaw_rate_max = _positive("yaw_rate_max", yaw_rate_max)
+        self._wheel_distance = _positive("wheel_distance", wheel_distance)
+        directions = np.asarray(wheel_directions, dtype=float)
+        if directions.ndim != 1 or directions.size == 0 or not np.isfinite(directions).all():
+            raise ValueError(
+                f"wheel_directions must be a non-empty sequence of finite angles [deg], "
+                f"got {wheel_directions!r}"
+            )
+        self._wheel_cos = np.cos(np.deg2rad(directions))
+        self._wheel_directions = tuple(float(d) for d in directions)
+        resolution = _positive("speed_resolution", speed_resolution)
+        if resolution > 0.5:
+            raise ValueError(f"speed_resolution must be in (0, 0.5], got {speed_resolution!r}")
+        self._resolution = resolution
+        self._grid_step = _positive("grid_step", grid_step)
+        self._length = _positive("path.length", path.length)
+        self._plan()
+
+    # ------------------------------------------------------------------------ parameters
+    @property
+    def path(self) -> SplinePath:
+        return self._path
+
+    @property
+    def length(self) -> float:
+        """Path length [m]."""
+        return self._length
+
+    @property
+    def v_max(self) -> float:
+        return self._v_max
+
+    @property
+    def a_max(self) -> float:
+        return self._a_max
+
+    @property
+    def a_lat_max(self) -> float:
+        return self._a_lat_max
+
+    @property
+    def wheel_speed_max(self) -> float:
+        return self._wheel_speed_max
+
+    @property
+    def yaw_rate_max(self) -> float:
+        return self._yaw_rate_max
+
+    @property
+    def wheel_directions(self) -> tuple[float, ...]:
+        return self._wheel_directions
+
+    @property
+    def wheel_distance(self) -> float:
+        return self._wheel_distance
+
+    @property
+    def duration(self) -> float:
+        """Transport time [s]."""
+        return self._duration
+
+    @property
+    def v_peak(self) -> float:
+        """Highest speed reached [m/s]."""
+        return float(np.max(np.maximum(self._v0, self._v0 + self._dv)))
+
+    @property
+    def segment_times(self) -> NDArray:
+        """Start times of the pulses and cruises, plus the end time [s]."""
+        return np.append(self._t0, self._duration)
+
+    # ------------------------------------------------------------------------ limit curve
+    def speed_limit(self, s: ArrayLike) -> NDArray:
+        """Upper bound of the path speed s_dot at arc length s [m/s] (all bounds above)."""
+        _, r1, r2 = self._path.derivatives(s)
+        g2 = r1[..., 0] ** 2 + r1[..., 1] ** 2
+        g = np.sqrt(g2)
+        cross = r1[..., 0] * r2[..., 1] - r1[..., 1] * r2[..., 0]
+        phi_rate = cross / g2  # heading_rate(s)
+        with np.errstate(divide="ignore"):
+            limit = np.minimum(self._v_max / g, self._yaw_rate_max / np.abs(phi_rate))
+            # (s_dot g)^2 |kappa| with kappa = cross / g^3
+            limit = np.minimum(limit, np.sqrt(self._a_lat_max * g / np.abs(cross)))
+            for c in self._wheel_cos:  # (2.11) with u = s_dot g, v = 0, w = s_dot phi'
+                wheel = np.abs(c * g + self._wheel_distance * phi_rate)
+                limit = np.minimum(limit, self._wheel_speed_max / wheel)
+        return limit
+
+    # ------------------------------------------------------------------------ planning
+    def _plan(self) -> None:
+        a_max, length = self._a_max, self._length
+        cells = int(np.clip(np.ceil(length / self._grid_step), 16, 200_000))
+        nodes = np.linspace(0.0, length, 2 * cells + 1)
+        limit = self.speed_limit(nodes)
+        cell_limit = np.minimum(np.minimum(limit[:-1:2], limit[1::2]), limit[2::2])
+        # a smooth limit dips at most |f''| delta^2 / 8 below its samples between them; take
+        # that margin (twice) from the second differences, so the cells stay below the curve
+        d2 = np.abs(np.diff(limit, 2))  # at nodes 1 .. 2 cells - 1
+        node_bend = np.concatenate([d2[:1], d2, d2[-1:]])
+        bend = np.maximum(np.maximum(node_bend[:-1:2], node_bend[1::2]), node_bend[2::2])
+        cell_limit = np.maximum(cell_limit - 0.25 * bend, 0.5 * cell_limit)
+        self._cell_width = length / cells
+        self._cell_limit = cell_limit
+
+        # 2. geometric ladder of plateau speeds, zones of equal rung
+        log_ratio = math.log1p(-self._resolution)
+        rung = np.ceil(np.log(cell_limit / self._v_max) / log_ratio - 1e-9)
+        rung = np.maximum(rung, 0.0)
+        change = np.flatnonzero(np.diff(rung)) + 1
+        first = np.concatenate([[0], change])
+        edges = nodes[::2]
+        zone_start = edges[first]
+        zone_length = np.diff(np.append(zone_start, length))
+        cap = np.minimum.reduceat(cell_limit, first)  # at least the zone's rung
+
+        # 3. junction speeds, forward and backward passes with |w1^2 - w0^2| <= a_max * length
+        caps = cap.tolist()
+        lengths = zone_length.tolist()
+        n = len(caps)
+        w = [0.0] + [min(caps[j - 1], caps[j]) for j in range(1, n)] + [0.0]
+        for j in range(n):
+            w[j + 1] = min(w[j + 1], math.sqrt(w[j] ** 2 + a_max * lengths[j]))
+        for j in range(n - 1, -1, -1):
+            w[j] = min(w[j], math.sqrt(w[j + 1] ** 2 + a_max * lengths[j]))
+
+        # 4. one rise, cruise and fall per zone: segments (v0, dv, T, distance)
+        segments: list[list[float]] = []
+
+        def cruise(v: float, distance: float) -> None:
+            if distance <= 1e-12 * length or v <= 0.0:  # rounding leftovers of rise + fall
+                return
+            if segments and segments[-1][1] == 0.0 and segments[-1][0] == v:
+                segments[-1][2] += distance / v
+                segments[-1][3] += distance
+            else:
+                segments.append([v, 0.0, distance / v, distance])
+
+        def pulse(v0: float, v1: float) -> None:
+            if v1 != v0:
+                duration = 2.0 * abs(v1 - v0) / a_max
+                segments.append([v0, v1 - v0, duration, 0.5 * (v0 + v1) * duration])
+
+        for j in range(n):
+            w_in, w_out, ell = w[j], w[j + 1], lengths[j]
+            floor = max(w_in, w_out)
+            top = max(floor, min(caps[j], math.sqrt(0.5 * (a_max * ell + w_in**2 + w_out**2))))
+            if top - floor < 0.25 * self._resolution * top:  # no pulses of a fraction of a rung
+                top = floor
+            rise = (top**2 - w_in**2) / a_max
+            fall = (top**2 - w_out**2) / a_max
+            pulse(w_in, top)
+            cruise(top, ell - rise - fall)
+            pulse(top, w_out)
+
+        segments = self._merge_pulses(segments)
+        table = np.array(segments, dtype=float)
+        self._v0, self._dv, self._T = table[:, 0], table[:, 1], table[:, 2]
+        self._t0 = np.concatenate([[0.0], np.cumsum(self._T)[:-1]])
+        self._s0 = np.concatenate([[0.0], np.cumsum(table[:, 3])[:-1]])
+        self._duration = float(np.sum(self._T))
+
+    def _pulse_fits(self, s_start: float, v0: float, dv: float) -> bool:
+        """Whether the pulse from v0 by dv starting at s_start stays below the cell limits."""
+        duration = 2.0 * abs(dv) / self._a_max
+        distance = (v0 + 0.5 * dv) * duration
+        # samples at most half a cell apart: the pulse covers at most 2 |v| T / n per step
+        n = math.ceil(4.0 * distance / self._cell_width) + 2
+        tau = np.arange(n) * (1.0 / (n - 1))
+        s = s_start + duration * (v0 * tau + dv * _h(tau))
+        v = v0 + dv * _g(tau)
+        cell = np.minimum((s * (1.0 / self._cell_width)).astype(int), self._cell_limit.size - 1)
+        lim = self._cell_limit[cell]
+        # the speed between two samples is at most the larger end value (monotone pulse)
+        v_hi = np.maximum(v[:-1], v[1:])
+        return bool(np.all(v_hi <= np.minimum(lim[:-1], lim[1:]) * (1.0 + 1e-12)))
+
+    def _merge_run(self, run: list[list[float]], s_start: float) -> list[list[float]]:
+        """Merge back-to-back pulses of one sign: all at once if that fits, else greedily."""
+        if len(run) > 1:
+            whole = [run[0][0], sum(p[1] for p in run), sum(p[2] for p in run)]
+            if self._pulse_fits(s_start, whole[0], whole[1]):
+                return [[*whole, sum(p[3] for p in run)]]
+        merged = [list(run[0])]
+        start = s_start
+        for seg in run[1:]:
+            prev = merged[-1]
+            if self._pulse_fits(start, prev[0], prev[1] + seg[1]):
+                prev[1] += seg[1]
+                prev[2] += seg[2]
+                prev[3] += seg[3]
+            else:
+                start += prev[3]
+                merged.append(list(seg))
+        return merged
+
+    def _merge_pulses(self, segments: list[list[float]]) -> list[list[float]]:
+        out: list[list[float]] = []
+        s_start = 0.0
+        i = 0
+        while i < len(segments):
+            j = i + 1
+            if segments[i][1] != 0.0:  # a run of pulses of one sign
+                while j < len(segments) and segments[j][1] * segments[i][1] > 0.0:
+                    j += 1
+                out.extend(self._merge_run(segments[i:j], s_start))
+            else:
+                out.append(segments[i])
+            s_start += sum(seg[3] for seg in segments[i:j])
+            i = j
+        return out
+
+    # ------------------------------------------------------------------------ evaluation
+    def _locate(self, t: ArrayLike) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        t = _times(t)
+        tc = np.minimum(np.maximum(t, 0.0), self._duration)
+        i = np.clip(np.searchsorted(self._t0, tc, side="right") - 1, 0, self._t0.size - 1)
+        tau = np.minimum(np.maximum((tc - self._t0[i]) / self._T[i], 0.0), 1.0)
+        return t, i, tau, tc
+
+    def s(self, t: ArrayLike) -> NDArray:
+        """Arc length s(t) [m]."""
+        t, i, tau, _ = self._locate(t)
+        s = self._s0[i] + self._T[i] * (self._v0[i] * tau + self._dv[i] * _h(tau))
+        return np.where(t >= self._duration, self._length, s)
+
+    def v(self, t: ArrayLike) -> NDArray:
+        """Speed s_dot(t) [m/s]."""
+        t, i, tau, _ = self._locate(t)
+        v = self._v0[i] + self._dv[i] * _g(tau)
+        return np.where(t >= self._duration, 0.0, v)
+
+    def a(self, t: ArrayLike) -> NDArray:
+        """Acceleration s_ddot(t) [m/s^2]."""
+        t, i, tau, _ = self._locate(t)
+        a = self._dv[i] / self._T[i] * (1.0 - np.cos(2.0 * np.pi * tau))
+        return np.where(t >= self._duration, 0.0, a)

@@ -1,0 +1,436 @@
+"""Spline path through waypoints, parametrised by arc length (thesis 3.3.1, SPEC section 6).
+
+The path is built in three steps:
+
+1. Natural cubic splines x(k), y(k) over the waypoint index k = 0..n (3.23-3.26), one per
+   coordinate, so vertical and looping paths need no special case.
+2. Arc length of each piece by quadrature of |r'(k)| (3.34): composite Gauss-Legendre on
+   `_TABLE_STEPS` sub-intervals per piece, which also gives a dense table s(k).
+3. Re-parametrisation by arc length s, in one of two ways:
+
+   * ``"exact"``: k(s) is the quintic Hermite interpolant of the table (s_i, k_i) with the exact
+     derivatives dk/ds = 1/|r'(k_i)| and d2k/ds2 (steps where |r'| varies fast are split); the
+     path is r(k(s)), its derivatives follow by the chain rule, so |dr/ds| = 1 and the curve is
+     the index spline itself.
+   * ``"thesis"``: natural splines x(s), y(s) re-fitted through the waypoints at their arc lengths
+     and `intermediate_points` points per piece (3.35-3.37, figure 3.5). This only approximates the
+     index curve, and |dr/ds| varies around 1.
+
+Arc lengths outside [0, length] are clamped to the end points everywhere: a preview beyond the goal
+is the goal, one before the start is the start. NaN or inf arc lengths raise ValueError.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import CubicSpline, PPoly
+
+__all__ = ["SplinePath"]
+
+Reparam = Literal["exact", "thesis"]
+
+_TABLE_STEPS = 16  # sub-intervals per spline piece for the arc-length table
+_SPEED_RATIO = 1.2  # table steps where |r'(k)| varies more are split in four ...
+_REFINE_LEVELS = 6  # ... up to this many times
+_GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(5)  # on [-1, 1]
+_DUPLICATE_TOL = 1e-9  # [m] consecutive waypoints closer than this count as equal
+_PROJECT_SPACING = 0.02  # [m] coarse sample spacing of project()
+_PROJECT_ITERATIONS = 12  # safeguarded Newton steps of project()
+_PROJECT_CANDIDATES = 3  # coarse local minima refined by project()
+
+
+def _cross(a: NDArray, b: NDArray) -> NDArray:
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def _dot(a: NDArray, b: NDArray) -> NDArray:
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+
+
+def _norm(a: NDArray) -> NDArray:
+    return np.sqrt(a[..., 0] ** 2 + a[..., 1] ** 2)
+
+
+def _jet(spline: PPoly) -> PPoly:
+    """The cubic r(u) (values of shape (2,)) and its two derivatives as one PPoly of (6,)."""
+    c = spline.c  # (4, pieces, 2), highest power first
+    zero = np.zeros_like(c[0])
+    first = np.stack([zero, 3.0 * c[0], 2.0 * c[1], c[2]])
+    second = np.stack([zero, zero, 6.0 * c[0], 2.0 * c[1]])
+    return PPoly.construct_fast(np.concatenate([c, first, second], axis=-1), spline.x)
+
+
+def _quintic_hermite(x: NDArray, y: NDArray, dy: NDArray, ddy: NDArray) -> PPoly:
+    """Piecewise quintic through (x, y) with the given first and second derivatives."""
+    h = np.diff(x)
+    y0, m0, c0 = y[:-1], dy[:-1], ddy[:-1]
+    d0 = y[1:] - y0 - m0 * h - 0.5 * c0 * h**2  # what the cubic terms must add at x1
+    d1 = (dy[1:] - m0 - c0 * h) * h
+    d2 = (ddy[1:] - c0) * h**2
+    c = np.stack(
+        [
+            (6.0 * d0 - 3.0 * d1 + 0.5 * d2) / h**5,
+            (-15.0 * d0 + 7.0 * d1 - d2) / h**4,
+            (10.0 * d0 - 4.0 * d1 + 0.5 * d2) / h**3,
+            0.5 * c0,
+            m0,
+            y0,
+        ]
+    )
+    return PPoly.construct_fast(c, x)
+
+
+def _validate_waypoints(waypoints: ArrayLike) -> NDArray:
+    try:
+        wp = np.array(waypoints, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"waypoints must be an array of shape (n, 2), got {waypoints!r}") from exc
+    if wp.ndim != 2 or wp.shape[1] != 2 or wp.shape[0] < 2:
+        raise ValueError(
+            f"waypoints must have shape (n, 2) with n >= 2 (at least two points), "
+            f"got shape {wp.shape}"
+        )
+    bad = ~np.isfinite(wp).all(axis=1)
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"waypoints[{j}] = {wp[j].tolist()} is not finite; all coordinates must be finite "
+            "numbers (no NaN or inf)"
+        )
+    step = np.hypot(*np.diff(wp, axis=0).T)
+    dup = step <= _DUPLICATE_TOL
+    if dup.any():
+        j = int(np.flatnonzero(dup)[0])
+        raise ValueError(
+            f"waypoints[{j}] = {wp[j].tolist()} and waypoints[{j + 1}] = {wp[j + 1].tolist()} "
+            f"coincide; consecutive waypoints must be more than {_DUPLICATE_TOL} m apart"
+        )
+    wp.setflags(write=False)
+    return wp
+
+
+class SplinePath:
+    """Natural cubic spline path through waypoints, evaluated by arc length.
+
+    Parameters
+    ----------
+    waypoints
+        Array of shape (n + 1, 2), n >= 1, in metres; consecutive points must differ.
+    reparam
+        ``"exact"`` (arc-length table, |dr/ds| = 1) or ``"thesis"`` (splines x(s), y(s)
+        re-fitted through the knots, figure 3.5).
+    intermediate_points
+        Extra fitting points per piece for ``reparam="thesis"`` (the thesis uses 0 or 1);
+        ignored by ``"exact"``.
+
+    Notes
+    -----
+    Every method taking arc lengths `s` accepts any array shape, clamps `s` to [0, length] and
+    raises ValueError on NaN or inf. Vector results have a trailing axis of size 2.
+    """
+
+    def __init__(
+        self,
+        waypoints: ArrayLike,
+        reparam: Reparam = "exact",
+        intermediate_points: int = 1,
+    ) -> None:
+        if reparam not in ("exact", "thesis"):
+            raise ValueError(f"reparam must be 'exact' or 'thesis', got {reparam!r}")
+        if (
+            isinstance(intermediate_points, bool)
+            or not isinstance(intermediate_points, (int, np.integer))
+            or intermediate_points < 0
+        ):
+            raise ValueError(
+                f"intermediate_points must be an integer >= 0, got {intermediate_points!r}"
+            )
+        wp = _validate_waypoints(waypoints)
+        n = wp.shape[0] - 1
+        self._waypoints = wp
+        self._reparam: Reparam = reparam
+        self._intermediate = int(intermediate_points)
+
+        # (3.23)-(3.26): x(k) and y(k), natural end conditions S'' = 0 (3.21, SPEC erratum 3.20)
+        index_spline = CubicSpline(np.arange(n + 1.0), wp, axis=0, bc_type="natural")
+        self._r_k = index_spline
+        self._jet_k = _jet(index_spline)
+
+        # arc-length table: (3.34) by composite Gauss-Legendre quadrature per sub-interval
+        steps = _TABLE_STEPS
+        if reparam == "thesis":  # intermediate points must lie on the table
+            steps = (self._intermediate + 1) * -(-_TABLE_STEPS // (self._intermediate + 1))
+        base = np.linspace(0.0, n, n * steps + 1)
+        jet_tab = self._jet_k(base)
+        if steps == _TABLE_STEPS:
+            self._check_cusps(jet_tab[:, 2:4], base)
+        else:  # the turn-back test always on 16 steps per piece (the planner relies on that)
+            k_cusp = np.linspace(0.0, n, n * _TABLE_STEPS + 1)
+            self._check_cusps(self._jet_k(k_cusp)[:, 2:4], k_cusp)
+        k_tab, is_base, speed = self._refine(base)
+        s_tab = np.concatenate([[0.0], np.cumsum(0.5 * np.diff(k_tab) * (speed @ _GAUSS_WEIGHTS))])
+        if k_tab.size != base.size:
+            jet_tab = self._jet_k(k_tab)
+        dr_tab = jet_tab[:, 2:4]
+        s_base = s_tab[is_base]
+        self._knots = s_base[::steps].copy()
+        self._knots.setflags(write=False)
+        self._length = float(s_tab[-1])
+
+        if reparam == "exact":
+            # k(s) through the table with the exact dk/ds = 1/|r'| and d2k/ds2 = -r'.r''/|r'|^4
+            speed_tab = _norm(dr_tab)
+            ddk = -np.sum(dr_tab * jet_tab[:, 4:6], axis=-1) / speed_tab**4
+            self._k_of_s = _quintic_hermite(s_tab, k_tab, 1.0 / speed_tab, ddk)
+            tangent_tab = dr_tab
+        else:
+            # (3.35)-(3.37): x(s), y(s) through the knots and the intermediate points
+            stride = steps // (self._intermediate + 1)
+            fit_s = s_base[::stride]
+            fit_r = self._r_k(base[::stride])
+            fit_r[:: self._intermediate + 1] = wp  # the knots exactly
+            self._r_s = CubicSpline(fit_s, fit_r, axis=0, bc_type="natural")
+            self._jet_s = _jet(self._r_s)
+            tangent_tab = self._jet_s(s_tab)[:, 2:4]
+            self._check_cusps(tangent_tab, k_tab)
+        # unwrapped heading table: makes heading(s) continuous in s for any query shape
+        self._s_tab = s_tab
+        raw = np.arctan2(tangent_tab[:, 1], tangent_tab[:, 0])
+        turn = np.diff(raw)
+        turn -= (2.0 * np.pi) * np.round(turn / (2.0 * np.pi))
+        self._heading_tab = np.concatenate([raw[:1], raw[0] + np.cumsum(turn)])
+
+    def _refine(self, k_tab: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """Split table steps over which |r'(k)| varies by more than `_SPEED_RATIO`.
+
+        Near a tight turn the speed |r'(k)| dips steeply, and k(s) would bend too fast for its
+        interpolant. Returns the table, a mask of the original nodes and |r'| at the quadrature
+        nodes of each step.
+        """
+        is_base = np.ones(k_tab.size, dtype=bool)
+        for level in range(_REFINE_LEVELS + 1):
+            half = 0.5 * np.diff(k_tab)
+            nodes = (k_tab[:-1] + half)[:, None] + half[:, None] * _GAUSS_NODES
+            speed = _norm(self._jet_k(nodes)[..., 2:4])
+            if level == _REFINE_LEVELS:
+                break
+            bad = np.flatnonzero(speed.max(axis=1) > _SPEED_RATIO * speed.min(axis=1))
+            if not bad.size:
+                break
+            new = (k_tab[bad, None] + 2.0 * half[bad, None] * np.array([0.25, 0.5, 0.75])).ravel()
+            order = np.argsort(np.concatenate([k_tab, new]), kind="stable")
+            k_tab = np.concatenate([k_tab, new])[order]
+            is_base = np.concatenate([is_base, np.zeros(new.size, dtype=bool)])[order]
+        return k_tab, is_base, speed
+
+    @staticmethod
+    def _check_cusps(tangents: NDArray, k_tab: NDArray) -> None:
+        """Reject paths that stop and reverse: their heading is undefined there."""
+        speed = _norm(tangents)
+        turn = np.sum(tangents[1:] * tangents[:-1], axis=-1)
+        bad = np.flatnonzero((speed[1:] <= 0.0) | (turn <= 0.0))
+        if bad.size:
+            k = float(k_tab[bad[0] + 1])
+            raise ValueError(
+                f"waypoints give a spline that stops and reverses (a cusp) near waypoint index "
+                f"k = {k:.2f}; its heading is undefined there. Space the waypoints so that the "
+                "path does not turn back on itself"
+            )
+
+    # ---------------------------------------------------------------------------- properties
+    @property
+    def waypoints(self) -> NDArray:
+        """Waypoints, shape (n + 1, 2) [m] (read-only)."""
+        return self._waypoints
+
+    @property
+    def reparam(self) -> Reparam:
+        """Arc-length parametrisation, ``"exact"`` or ``"thesis"``."""
+        return self._reparam
+
+    @property
+    def intermediate_points(self) -> int:
+        """Fitting points per piece between knots (``"thesis"`` only)."""
+        return self._intermediate
+
+    @property
+    def length(self) -> float:
+        """Arc length of the index spline from first to last waypoint [m] (3.34)."""
+        return self._length
+
+    @property
+    def knots(self) -> NDArray:
+        """Arc length at each waypoint, shape (n + 1,) [m]; knots[0] = 0, knots[-1] = length."""
+        return self._knots
+
+    def __repr__(self) -> str:
+        return (
+            f"SplinePath({self._waypoints.shape[0]} waypoints, length={self._length:.4f} m, "
+            f"reparam={self._reparam!r})"
+        )
+
+    # ---------------------------------------------------------------------------- evaluation
+    def _clamp(self, s: ArrayLike, name: str = "s") -> NDArray:
+        s = np.asarray(s, dtype=float)
+        if not np.isfinite(s).all():
+            bad = np.flatnonzero(~np.isfinite(s.ravel()))[0]
+            raise ValueError(
+                f"{name} must be finite (clamped to [0, {self._length:.6g}] m), "
+                f"got {s.ravel()[bad]} at flat index {bad}"
+            )
+        return np.minimum(np.maximum(s, 0.0), self._length)
+
+    def _k(self, s: NDArray) -> NDArray:
+        return np.minimum(np.maximum(self._k_of_s(s), 0.0), self._waypoints.shape[0] - 1.0)
+
+    def _position(self, s: NDArray) -> NDArray:
+        if self._reparam == "exact":
+            return self._r_k(self._k(s))
+        return self._r_s(s)
+
+    def _native(self, s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """r, r', r'' w.r.t. the spline's own parameter (k for "exact", s for "thesis")."""
+        jet = self._jet_k(self._k(s)) if self._reparam == "exact" else self._jet_s(s)
+        return jet[..., 0:2], jet[..., 2:4], jet[..., 4:6]
+
+    def _derivatives(self, s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        r, r1, r2 = self._native(s)
+        if self._reparam == "thesis":
+            return r, r1, r2
+        dk = 1.0 / _norm(r1)  # dk/ds
+        ddk = -_dot(r1, r2) * dk**4  # d2k/ds2
+        return r, r1 * dk[..., None], r2 * (dk**2)[..., None] + r1 * ddk[..., None]
+
+    def position(self, s: ArrayLike) -> NDArray:
+        """Point r(s) on the path, shape s.shape + (2,) [m]."""
+        return self._position(self._clamp(s))
+
+    def derivatives(self, s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+        """Position r, tangent dr/ds and second derivative d2r/ds2, each shape s.shape + (2,)."""
+        return self._derivatives(self._clamp(s))
+
+    def tangent(self, s: ArrayLike) -> NDArray:
+        """Tangent dr/ds, shape s.shape + (2,); a unit vector for ``reparam="exact"``."""
+        _, r1, _ = self._native(self._clamp(s))
+        if self._reparam == "thesis":
+            return r1
+        return r1 / _norm(r1)[..., None]
+
+    def heading(self, s: ArrayLike) -> NDArray:
+        """Tangent direction atan2(dy/ds, dx/ds) (3.53) [rad], continuous along s.
+
+        heading(0) lies in (-pi, pi]; further on the angle is unwrapped, so a path that loops
+        twice ends near heading(0) + 4 pi.
+        """
+        s = self._clamp(s)
+        _, r1, _ = self._native(s)  # along the tangent, also for "exact" (dk/ds > 0)
+        raw = np.arctan2(r1[..., 1], r1[..., 0])
+        ref = np.interp(s, self._s_tab, self._heading_tab)
+        return raw + 2.0 * np.pi * np.round((ref - raw) / (2.0 * np.pi))
+
+    def curvature(self, s: ArrayLike) -> NDArray:
+        """Signed curvature kappa = (x'y'' - y'x'')/|r'|^3 [1/m], positive turning left."""
+        _, r1, r2 = self._native(self._clamp(s))
+        return _cross(r1, r2) / _norm(r1) ** 3
+
+    def heading_rate(self, s: ArrayLike) -> NDArray:
+        """d(heading)/ds = (x'y'' - y'x'')/|r'|^2 with derivatives w.r.t. s [rad/m].
+
+        The feed-forward yaw rate is s_dot times this (SPEC 6.6, erratum 4.10). It equals the
+        curvature for ``reparam="exact"``; for ``"thesis"`` it differs by the factor |r'(s)|.
+        """
+        _, r1, r2 = self._native(self._clamp(s))
+        if self._reparam == "exact":  # |dr/ds| = 1: the curvature
+            return _cross(r1, r2) / _norm(r1) ** 3
+        return _cross(r1, r2) / (r1[..., 0] ** 2 + r1[..., 1] ** 2)
+
+    # ---------------------------------------------------------------------------- projection
+    def project(self, points: ArrayLike, s_guess: ArrayLike, window: ArrayLike) -> NDArray:
+        """Arc length of the path point nearest to each point, searched near a guess.
+
+        Only [s_guess - window, s_guess + window] (clipped to [0, length]) is searched, so a path
+        that crosses itself is measured on the branch the guess points to. The window is sampled
+        every ~2 cm (at most 513 samples), then the three best local minima are refined by
+        safeguarded Newton steps on (r(s) - p) . r'(s) = 0 to machine precision.
+
+        Parameters
+        ----------
+        points
+            Shape (..., 2) [m].
+        s_guess
+            Arc lengths broadcastable to points.shape[:-1] [m]; clamped to [0, length].
+        window
+            Positive half width of the search interval [m], broadcastable likewise.
+
+        Returns
+        -------
+        Arc lengths, shape broadcast(points.shape[:-1], s_guess.shape, window.shape).
+        """
+        p = np.asarray(points, dtype=float)
+        if p.ndim < 1 or p.shape[-1] != 2:
+            raise ValueError(f"points must have shape (..., 2), got shape {p.shape}")
+        if not np.isfinite(p).all():
+            raise ValueError("points must be finite (no NaN or inf)")
+        guess = self._clamp(s_guess, "s_guess")
+        w = np.asarray(window, dtype=float)
+        if not (np.isfinite(w).all() and (w > 0.0).all()):
+            raise ValueError(f"window must be positive and finite [m], got {window!r}")
+        shape = np.broadcast_shapes(p.shape[:-1], guess.shape, w.shape)
+        p = np.broadcast_to(p, (*shape, 2))[..., None, :]
+        lo = np.broadcast_to(np.maximum(guess - w, 0.0), shape)
+        hi = np.broadcast_to(np.minimum(guess + w, self._length), shape)
+
+        # coarse search on an even grid across each window; the best few local minima
+        n = int(np.clip(np.ceil(float(np.max(hi - lo)) / _PROJECT_SPACING), 16, 512)) + 1
+        u = np.linspace(0.0, 1.0, n)
+        grid = lo[..., None] + (hi - lo)[..., None] * u
+        offset = self._position(grid) - p
+        d2 = _dot(offset, offset)
+        inf = np.full((*shape, 1), np.inf)
+        padded = np.concatenate([inf, d2, inf], axis=-1)
+        minima = np.where((d2 <= padded[..., :-2]) & (d2 <= padded[..., 2:]), d2, np.inf)
+        i = np.argsort(minima, axis=-1)[..., :_PROJECT_CANDIDATES]
+        i = np.where(np.isfinite(np.take_along_axis(minima, i, axis=-1)), i, i[..., :1])
+        s = np.take_along_axis(grid, i, axis=-1)
+        a = np.take_along_axis(grid, np.maximum(i - 1, 0), axis=-1)
+        b = np.take_along_axis(grid, np.minimum(i + 1, n - 1), axis=-1)
+        coarse_d2 = np.take_along_axis(d2, i, axis=-1)
+
+        # safeguarded Newton on f(s) = (r - p) . r', bracket [a, b] kept by the sign of f
+        tol = 1e-13 * max(self._length, 1.0)
+        coarse = s
+        for _ in range(_PROJECT_ITERATIONS):
+            r, r1, r2 = self._derivatives(s)
+            d = r - p
+            f = _dot(d, r1)
+            fp = _dot(r1, r1) + _dot(d, r2)
+            b = np.where(f > 0.0, s, b)
+            a = np.where(f > 0.0, a, s)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                newton = s - f / fp
+            ok = (fp > 0.0) & (newton >= a) & (newton <= b)
+            s_new = np.where(ok, newton, 0.5 * (a + b))
+            done = np.max(np.abs(s_new - s), initial=0.0) <= tol
+            s = s_new
+            if done:
+                break
+        offset = self._position(s) - p
+        refined_d2 = _dot(offset, offset)
+        s = np.where(refined_d2 <= coarse_d2, s, coarse)
+        best = np.argmin(np.minimum(refined_d2, coarse_d2), axis=-1)[..., None]
+        return np.take_along_axis(s, best, axis=-1)[..., 0]
+
+    def deviation(
+        self, points: ArrayLike, s_guess: ArrayLike, window: ArrayLike
+    ) -> tuple[NDArray, NDArray]:
+        """Distance [m] from each point to the path and the arc length of the nearest point.
+
+        Same arguments and search window as :meth:`project`.
+        """
+        s = self.project(points, s_guess, window)
+        p = np.asarray(points, dtype=float)
+        distance = _norm(self.position(s) - p)
+        return distance, s

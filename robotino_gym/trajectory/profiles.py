@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:
@@ -204,10 +205,11 @@ class RampProfile:
         return np.where(t >= t_e, 0.0, v)
 
     def a(self, t: ArrayLike) -> NDArray:
-        """Acceleration s_ddot(t) [m/s^2]; at the jumps the value of the later phase."""
-        t, t_b, t_v, t_e = self._phases(t)
-        a = np.where(t < t_b, self.a_max, np.where(t < t_v, 0.0, -self.a_max))
-        return np.where(t >= t_e, 0.0, a)
+        """Acceleration s_ddot(t) [m/s^2]; at the jumps (0, t_b, t_v) the later phase's value."""
+        t = _times(t)
+        t_b, t_e = self.accel_time, self.duration
+        a = np.where(t < t_b, self.a_max, np.where(t < t_e - t_b, 0.0, -self.a_max))
+        return np.where((t < 0.0) | (t >= t_e), 0.0, a)
 
 
 # ------------------------------------------------------------------ curvature-limited profile
@@ -257,9 +259,11 @@ class CurvatureLimitedProfile:
        exit speed - the sinoid profile itself on one zone. Rises above the larger of entry and
        exit speed by less than a quarter rung are skipped (no tiny pulses).
        Every speed in a zone is below its cap, hence below the limit curve.
-    5. Pulses that follow each other without a cruise in the same direction are merged into one
-       pulse (same start, end, duration and distance, lower jerk) where the merged pulse stays
-       below the cell limits.
+    5. Pulses of one sign that follow each other are merged into one pulse where the result
+       stays below the cell limits: back to back (same start, end, duration and distance, lower
+       jerk), or with a cruise between, which then moves to the higher speed (accelerate early,
+       brake late: same distance, less time) - or, if only that does not fit and one of the two
+       steps is smaller than a rung, to the lower speed (a little slower, one tiny pulse less).
 
     On a straight path (no binding limit but v_max) this is exactly :class:`SinoidProfile`. The
     time lost against the limit curve is at most about one rung, `speed_resolution`, where a
@@ -385,7 +389,7 @@ class CurvatureLimitedProfile:
         g = np.sqrt(g2)
         cross = r1[..., 0] * r2[..., 1] - r1[..., 1] * r2[..., 0]
         phi_rate = cross / g2  # heading_rate(s)
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", over="ignore"):  # straight: no bound (inf)
             limit = np.minimum(self._v_max / g, self._yaw_rate_max / np.abs(phi_rate))
             # (s_dot g)^2 |kappa| with kappa = cross / g^3
             limit = np.minimum(limit, np.sqrt(self._a_lat_max * g / np.abs(cross)))
@@ -401,12 +405,23 @@ class CurvatureLimitedProfile:
         nodes = np.linspace(0.0, length, 2 * cells + 1)
         limit = self.speed_limit(nodes)
         cell_limit = np.minimum(np.minimum(limit[:-1:2], limit[1::2]), limit[2::2])
-        # a smooth limit dips at most |f''| delta^2 / 8 below its samples between them; take
-        # that margin (twice) from the second differences, so the cells stay below the curve
+        # between its samples a smooth limit dips at most |f''| delta^2 / 8 below them, a kink
+        # (where the binding wheel changes) about half its second difference: take that margin,
+        # from the second differences at the cell's nodes and its neighbours' inner nodes
         d2 = np.abs(np.diff(limit, 2))  # at nodes 1 .. 2 cells - 1
-        node_bend = np.concatenate([d2[:1], d2, d2[-1:]])
-        bend = np.maximum(np.maximum(node_bend[:-1:2], node_bend[1::2]), node_bend[2::2])
-        cell_limit = np.maximum(cell_limit - 0.25 * bend, 0.5 * cell_limit)
+        node_bend = np.concatenate(
+            [d2[:1], d2[:1], d2, d2[-1:], d2[-1:]]
+        )  # nodes -1 .. 2 cells + 1
+        bend = sliding_window_view(node_bend, 5)[::2].max(axis=1)  # nodes 2c - 1 .. 2c + 3
+        cell_limit = np.maximum(cell_limit - 0.5 * bend, 0.5 * cell_limit)
+        # the path's own table is dense where it turns sharply: sample each of its steps 8
+        # times too, less the same margin per step, so narrow dips are not missed
+        table = np.asarray(self._path.arc_table, dtype=float)
+        extra = table[:-1, None] + np.diff(table)[:, None] * np.linspace(0.0, 1.0, 9)
+        value = self.speed_limit(extra)
+        margin = 0.5 * np.abs(np.diff(value, 2, axis=1)).max(axis=1, keepdims=True)
+        cell = np.minimum((extra * (cells / length)).astype(int), cells - 1)
+        np.minimum.at(cell_limit, cell.ravel(), np.maximum(value - margin, 0.5 * value).ravel())
         self._cell_width = length / cells
         self._cell_limit = cell_limit
 
@@ -460,7 +475,7 @@ class CurvatureLimitedProfile:
             cruise(top, ell - rise - fall)
             pulse(top, w_out)
 
-        segments = self._merge_pulses(segments)
+        segments = self._smooth(self._merge_runs(segments))
         table = np.array(segments, dtype=float)
         self._v0, self._dv, self._T = table[:, 0], table[:, 1], table[:, 2]
         self._t0 = np.concatenate([[0.0], np.cumsum(self._T)[:-1]])
@@ -482,40 +497,105 @@ class CurvatureLimitedProfile:
         v_hi = np.maximum(v[:-1], v[1:])
         return bool(np.all(v_hi <= np.minimum(lim[:-1], lim[1:]) * (1.0 + 1e-12)))
 
-    def _merge_run(self, run: list[list[float]], s_start: float) -> list[list[float]]:
-        """Merge back-to-back pulses of one sign: all at once if that fits, else greedily."""
-        if len(run) > 1:
-            whole = [run[0][0], sum(p[1] for p in run), sum(p[2] for p in run)]
-            if self._pulse_fits(s_start, whole[0], whole[1]):
-                return [[*whole, sum(p[3] for p in run)]]
-        merged = [list(run[0])]
-        start = s_start
-        for seg in run[1:]:
-            prev = merged[-1]
-            if self._pulse_fits(start, prev[0], prev[1] + seg[1]):
-                prev[1] += seg[1]
-                prev[2] += seg[2]
-                prev[3] += seg[3]
-            else:
-                start += prev[3]
-                merged.append(list(seg))
-        return merged
+    def _cruise_fits(self, s0: float, s1: float, v: float) -> bool:
+        """Whether a cruise at v over [s0, s1] stays below the cell limits."""
+        last = self._cell_limit.size - 1
+        i0 = min(int(s0 / self._cell_width), last)
+        i1 = min(int(s1 / self._cell_width), last)
+        return bool(v <= self._cell_limit[i0 : i1 + 1].min() * (1.0 + 1e-12))
 
-    def _merge_pulses(self, segments: list[list[float]]) -> list[list[float]]:
+    def _merge_runs(self, segments: list[list[float]]) -> list[list[float]]:
+        """Back-to-back pulses of one sign: merge each run whole if that fits (one check)."""
         out: list[list[float]] = []
         s_start = 0.0
         i = 0
         while i < len(segments):
             j = i + 1
-            if segments[i][1] != 0.0:  # a run of pulses of one sign
-                while j < len(segments) and segments[j][1] * segments[i][1] > 0.0:
-                    j += 1
-                out.extend(self._merge_run(segments[i:j], s_start))
+            while (
+                segments[i][1] != 0.0 and j < len(segments) and segments[j][1] * segments[i][1] > 0
+            ):
+                j += 1
+            run = segments[i:j]
+            dv = sum(seg[1] for seg in run)
+            if len(run) > 1 and self._pulse_fits(s_start, run[0][0], dv):
+                out.append([run[0][0], dv, sum(seg[2] for seg in run), sum(seg[3] for seg in run)])
             else:
-                out.append(segments[i])
-            s_start += sum(seg[3] for seg in segments[i:j])
+                out.extend(run)
+            s_start += sum(seg[3] for seg in run)
             i = j
         return out
+
+    def _smooth(self, segments: list[list[float]]) -> list[list[float]]:
+        """Step 5: merge pulses of one sign that follow each other (see the class notes)."""
+        out: list[list[float]] = []
+        starts: list[float] = []  # arc length where each segment of `out` starts
+        for seg in segments:
+            starts.append(starts[-1] + out[-1][3] if out else 0.0)
+            out.append(list(seg))
+            while self._merge_tail(out, starts):
+                pass
+        return out
+
+    def _merge_tail(self, out: list[list[float]], starts: list[float]) -> bool:
+        """Merge the last segments of `out` once, if they allow it; whether it did."""
+        if len(out) < 2:
+            return False
+        last, prev = out[-1], out[-2]
+        if last[1] == 0.0:  # two cruises at one speed
+            if prev[1] == 0.0 and prev[0] == last[0]:
+                prev[2] += last[2]
+                prev[3] += last[3]
+                del out[-1], starts[-1]
+                return True
+            return False
+        if prev[1] * last[1] > 0.0:  # back-to-back pulses: same start, end, time and distance
+            if not self._pulse_fits(starts[-2], prev[0], prev[1] + last[1]):
+                return False
+            prev[1] += last[1]
+            prev[2] += last[2]
+            prev[3] += last[3]
+            del out[-1], starts[-1]
+            return True
+        if len(out) < 3 or prev[1] != 0.0 or out[-3][1] * last[1] <= 0.0:
+            return False
+        # pulse, cruise, pulse of one sign -> one pulse with the cruise at the higher speed
+        # (accelerate early, brake late): same distance, less time
+        first, s_first = out[-3], starts[-3]
+        v0, dv = first[0], first[1] + last[1]
+        duration = first[2] + last[2]
+        pulse = (v0 + 0.5 * dv) * duration
+        total = first[3] + prev[3] + last[3]
+        cruise = total - pulse
+        v1 = v0 + dv
+        rising = dv > 0.0
+        pulse_first = rising  # accelerate early, brake late
+        v_cruise = max(v0, v1)
+        ok = self._pulse_fits(s_first if pulse_first else s_first + cruise, v0, dv)
+        if ok:
+            lo = s_first + pulse if pulse_first else s_first
+            ok = self._cruise_fits(lo, lo + cruise, v_cruise)
+        if not ok and min(abs(first[1]), abs(last[1])) < self._resolution * min(v0, v1):
+            # a step smaller than one rung: rather cruise at the lower speed than keep it (that
+            # cruise lies where the speed was higher before, so only the pulse needs a check)
+            pulse_first = not rising
+            v_cruise = min(v0, v1)
+            ok = self._pulse_fits(s_first if pulse_first else s_first + cruise, v0, dv)
+        if not ok:
+            return False
+        pulse_seg = [v0, dv, duration, pulse]
+        cruise_seg = [v_cruise, 0.0, cruise / v_cruise, cruise]
+        if pulse_first:
+            new, new_starts = [pulse_seg, cruise_seg], [s_first, s_first + pulse]
+        else:
+            new, new_starts = [cruise_seg, pulse_seg], [s_first, s_first + cruise]
+        del out[-3:], starts[-3:]
+        if new[0][1] == 0.0 and out and out[-1][1] == 0.0 and out[-1][0] == new[0][0]:
+            out[-1][2] += new[0][2]  # extend the cruise before
+            out[-1][3] += new[0][3]
+            new, new_starts = new[1:], new_starts[1:]
+        out.extend(new)
+        starts.extend(new_starts)
+        return True
 
     # ------------------------------------------------------------------------ evaluation
     def _locate(self, t: ArrayLike) -> tuple[NDArray, NDArray, NDArray, NDArray]:

@@ -197,6 +197,7 @@ class SplinePath:
             tangent_tab = self._jet_s(s_tab)[:, 2:4]
             self._check_cusps(tangent_tab, k_tab)
         # unwrapped heading table: makes heading(s) continuous in s for any query shape
+        s_tab.setflags(write=False)
         self._s_tab = s_tab
         raw = np.arctan2(tangent_tab[:, 1], tangent_tab[:, 0])
         turn = np.diff(raw)
@@ -265,6 +266,12 @@ class SplinePath:
     def knots(self) -> NDArray:
         """Arc length at each waypoint, shape (n + 1,) [m]; knots[0] = 0, knots[-1] = length."""
         return self._knots
+
+    @property
+    def arc_table(self) -> NDArray:
+        """Arc lengths of the internal table [m] (read-only): 16 steps per piece, finer where
+        |r'(k)| changes fast (tight turns). Sample here to catch sharp features of the path."""
+        return self._s_tab
 
     def __repr__(self) -> str:
         return (

@@ -17,16 +17,16 @@ ENV_IDS = ("robotino_gym/SplineTracking-v0", "robotino_gym/PathFollowing-v0")
 
 def _register() -> None:
     entry = {
-        "robotino_gym/SplineTracking-v0": "SplineTrackingEnv",
-        "robotino_gym/PathFollowing-v0": "PathFollowingEnv",
+        "robotino_gym/SplineTracking-v0": "SplineTracking",
+        "robotino_gym/PathFollowing-v0": "PathFollowing",
     }
-    for env_id, cls in entry.items():
+    for env_id, name in entry.items():
         if env_id in gym.registry:
             continue
         gym.register(
             id=env_id,
-            entry_point=f"robotino_gym.envs.robotino_env:{cls}",
-            disable_env_checker=False,
+            entry_point=f"robotino_gym.envs.robotino_env:{name}Env",
+            vector_entry_point=f"robotino_gym.envs.vector:{name}VectorEnv",
         )
 
 

@@ -116,7 +116,11 @@ class EnvConfig:
     """``"llsf"`` (random A*-planned transport tasks), ``"examples"``, ``"thesis"``, a path to a
     track file, or a list of tracks (:class:`~robotino_gym.field.Track` or mappings)."""
     randomize_facings: bool = True
-    """For ``tasks="llsf"``: draw the machines' facing directions per episode."""
+    """For ``tasks="llsf"``: draw the machines' facing directions at random (multiples of 90°)."""
+    layout_episodes: int = 10
+    """For ``tasks="llsf"`` with random facings: episodes driven on one layout before a new one
+    is drawn (the league redraws facings per match, and a robot drives many tasks per match; a
+    new layout costs about 10 ms of planning-graph set-up). A seeded reset always draws anew."""
     clearance: float = 0.05
     """For ``tasks="llsf"``: extra clearance of planned paths beyond the robot radius [m]."""
     v_max: Any = None
@@ -188,6 +192,10 @@ class EnvConfig:
         _in_range("k_p", self.k_p, 1e-6, 100.0)
         _in_range("time_warp", self.time_warp, 0.0, 1.0)
         _in_range("clearance", self.clearance, 0.0, 0.5)
+        if not isinstance(self.layout_episodes, int) or not 1 <= self.layout_episodes <= 10**6:
+            raise ValueError(
+                f"layout_episodes must be an int in [1, 1000000], got {self.layout_episodes!r}"
+            )
         if not isinstance(self.preview_points, int) or not 0 <= self.preview_points <= 50:
             raise ValueError(
                 f"preview_points must be an int in [0, 50], got {self.preview_points!r}"

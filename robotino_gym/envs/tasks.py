@@ -129,15 +129,26 @@ class TaskSource:
     def track_names(self) -> list[str]:
         return [] if self.tracks is None else [t.name for t in self.tracks]
 
-    def sample(self, rng: np.random.Generator, track: int | str | None = None) -> Episode:
+    def new_layout(self, rng: np.random.Generator) -> LLSFField:
+        """A field for the next episodes: random facings if configured, else the default."""
+        return LLSFField.random(rng) if self.randomize_facings else self.field
+
+    def sample(
+        self,
+        rng: np.random.Generator,
+        track: int | str | None = None,
+        field: LLSFField | None = None,
+    ) -> Episode:
         """Draw the next episode's task.
 
-        ``track`` (an index or a name) picks a track of a track source instead of a random one.
+        ``track`` (an index or a name) picks a track of a track source instead of a random one;
+        ``field`` is the layout planned tasks are drawn on (default: :meth:`new_layout`).
         """
         if self.tracks is None:
             if track is not None:
                 raise ValueError("option 'track' is only valid for track sources, not tasks='llsf'")
-            field = LLSFField.random(rng) if self.randomize_facings else self.field
+            if field is None:
+                field = self.new_layout(rng)
             task = random_task(field, rng, clearance=self.clearance)
             v = _draw(DEFAULT_V_MAX if self.v_max is None else self.v_max, rng)
             a = _draw(DEFAULT_A_MAX if self.a_max is None else self.a_max, rng)

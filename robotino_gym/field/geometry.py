@@ -110,23 +110,23 @@ class Boxes:
     def to_local(self, points: ArrayLike) -> NDArray[np.float64]:
         """Points ``(..., 2)`` in every rectangle's frame, shape ``(..., M, 2)``."""
         p = np.asarray(points, dtype=float)
-        dx = p[..., None, 0] - self.centers[:, 0]
-        dy = p[..., None, 1] - self.centers[:, 1]
+        dx = p[..., None, 0] - self.centers[..., 0]
+        dy = p[..., None, 1] - self.centers[..., 1]
         return np.stack((dx * self.cos + dy * self.sin, dy * self.cos - dx * self.sin), axis=-1)
 
     def signed_distance(self, points: ArrayLike) -> NDArray[np.float64]:
         """Signed distance from points ``(..., 2)`` to every rectangle, shape ``(..., M)`` [m]."""
         p = np.asarray(points, dtype=float)
-        dx = p[..., None, 0] - self.centers[:, 0]
-        dy = p[..., None, 1] - self.centers[:, 1]
+        dx = p[..., None, 0] - self.centers[..., 0]
+        dy = p[..., None, 1] - self.centers[..., 1]
         # q = |local| - half; in-place arithmetic, this runs for every robot at every step.
         qx = np.abs(dx * self.cos + dy * self.sin)
-        qx -= self.half[:, 0]
+        qx -= self.half[..., 0]
         dy *= self.cos
         dx *= self.sin
         dy -= dx
         qy = np.abs(dy, out=dy)
-        qy -= self.half[:, 1]
+        qy -= self.half[..., 1]
         inside = np.maximum(qx, qy)
         np.minimum(inside, 0.0, out=inside)
         np.maximum(qx, 0.0, out=qx)

@@ -99,10 +99,11 @@ class LaserLocalisation:
         """Time between fixes [s]."""
         return 1.0 / self.rate
 
-    def is_due(self, time: float, dt: float) -> bool:
-        """Whether a fix arrives in the control period ``(time - dt, time]``."""
+    def is_due(self, time: ArrayLike, dt: float) -> NDArray[np.bool_]:
+        """Whether a fix arrives in the control period ``(time - dt, time]`` (vectorised)."""
         eps = 1e-9
-        return math.floor(time * self.rate + eps) != math.floor((time - dt) * self.rate + eps)
+        t = np.asarray(time, dtype=float)
+        return np.floor(t * self.rate + eps) != np.floor((t - dt) * self.rate + eps)
 
     def measure(self, true_pose: ArrayLike, rng: np.random.Generator) -> NDArray[np.float64]:
         """A noisy fix of ``true_pose`` ``(..., 3)``."""

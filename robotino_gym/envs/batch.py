@@ -1,0 +1,505 @@
+"""The episode machinery of the Robotino environments, vectorised over a batch of robots.
+
+:class:`BatchCore` holds the state of ``N`` robots, each on its own episode, and advances them
+all with one call per control step: action to plant input, plant, sensors, reference, errors,
+termination, reward, metrics, observation. The single environment is a batch of one; the vector
+environment a batch of ``N``; both therefore run the same model, trajectory, observation and
+reward functions. Per-step work has no Python loop over robots; resets loop over the robots being
+reset only.
+
+All randomness of an episode (task, parameters, odometry calibration, start offset, localisation
+noise) is drawn at its reset from that robot's own ``np.random.Generator``, so robot ``i`` of a
+batch seeded with ``seed + i`` behaves exactly like a single environment seeded with ``seed + i``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robotino_gym.control.cascade import CascadeGains, body_frame_errors, cascade_twist_body
+from robotino_gym.control.cascade import limit_twist
+from robotino_gym.envs import core
+from robotino_gym.envs.config import (
+    DEFAULT_REWARD_WEIGHTS,
+    PATH_FOLLOWING_REWARD_WEIGHTS,
+    EnvConfig,
+)
+from robotino_gym.envs.tables import PATH_SPACING, EpisodeTables
+from robotino_gym.envs.tasks import TaskSource
+from robotino_gym.metrics import MetricsAccumulator
+from robotino_gym.model import RobotinoParams, body_twist, wrap_angle
+from robotino_gym.model.kinematics import integrate_pose
+from robotino_gym.model.odometry import LaserLocalisation, encoder_counts, odometry_displacement
+from robotino_gym.model.params import RANDOMISED_FIELDS
+from robotino_gym.model.plants import (
+    POSE,
+    TWIST,
+    WHEEL_ANGLES,
+    FirstOrderPlant,
+    make_plant,
+    randomise_plant,
+)
+
+KINDS = ("tracking", "path")
+#: Half-width of the arc-length window in which the nearest path point is searched [m].
+PROJECTION_WINDOW = 0.15
+
+
+class BatchCore:
+    """``num_envs`` Robotino episodes advanced together (see the module docstring).
+
+    Parameters
+    ----------
+    config:
+        The environment configuration (shared by all robots).
+    kind:
+        ``"tracking"`` (SplineTracking) or ``"path"`` (PathFollowing).
+    num_envs:
+        Batch size.
+    task_pool:
+        0: every reset draws a fresh task from the robot's generator (exact per-robot
+        equivalence with the single env). ``P > 0``: ``P`` tasks are drawn once at the first
+        reset and each reset picks one of them, which keeps resets cheap for large batches.
+    """
+
+    def __init__(self, config: EnvConfig, kind: str, num_envs: int, task_pool: int = 0) -> None:
+        if kind not in KINDS:
+            raise ValueError(f"kind must be one of {list(KINDS)}, got {kind!r}")
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        if not isinstance(task_pool, (int, np.integer)) or task_pool < 0:
+            raise ValueError(f"task_pool must be an int >= 0, got {task_pool!r}")
+        self.config = config
+        self.kind = kind
+        self.n = n = int(num_envs)
+        self.task_pool = int(task_pool)
+        self.params = RobotinoParams()
+        self.disturbances = d = config.resolved_disturbances
+        defaults = PATH_FOLLOWING_REWARD_WEIGHTS if kind == "path" else DEFAULT_REWARD_WEIGHTS
+        self.weights = {**defaults, **dict(config.reward_weights or {})}
+        self.tasks = TaskSource(
+            config.tasks,
+            v_max=config.v_max,
+            a_max=config.a_max,
+            profile=config.profile,
+            reparam=config.reparam,
+            randomize_facings=config.randomize_facings,
+            clearance=config.clearance,
+        )
+        self.gains = CascadeGains(
+            k_p=config.k_p, max_speed=self.params.max_speed, max_yaw_rate=self.params.max_yaw_rate
+        )
+        self.scales = core.Scales(
+            position=config.max_deviation,
+            speed=self.params.max_speed,
+            yaw_rate=self.params.max_yaw_rate,
+        )
+        options: dict[str, Any] = {}
+        if config.plant == "motor":
+            options = {"inner_rate": config.inner_rate, "slip": d.wheel_slip}
+        self.nominal_plant = make_plant(config.plant, self.params, **options)
+        self.action_dim = 4 if (kind == "path" and config.action == "residual") else 3
+        self.obs_dim = core.observation_size(config.preview_points, self.action_dim)
+        self.uses_odometry = d.uses_odometry
+        self.localisation = (
+            LaserLocalisation(
+                rate=d.localisation_noise[0],
+                noise_std=(d.localisation_noise[1],) * 2 + (d.localisation_noise[2],),
+            )
+            if d.localisation_noise is not None
+            else None
+        )
+        self.randomised = d.param_spread > 0 or d.battery_voltage is not None
+        n_boxes = len(self.tasks.field.obstacles)
+        # fresh tasks: one table row per robot; a pool: one row per task, shared by robots
+        self.tables = EpisodeTables(self.task_pool or n, config.dt, n_boxes)
+        self._pool_filled = False
+        self.rngs = [np.random.default_rng() for _ in range(n)]
+        self.rows = np.arange(n)  # table row of each robot
+        self._layouts: list[Any] = [None] * n  # current field layout of each robot (llsf)
+        self._layout_age = np.zeros(n, dtype=np.int64)
+        self._env_plants = [self.nominal_plant] * n
+        self.plant = self.nominal_plant
+        self._allocate()
+
+    # ------------------------------------------------------------------ state
+    def _allocate(self) -> None:
+        n, d = self.n, self.disturbances
+        size = self.nominal_plant.state_size
+        self.state = np.zeros((n, size))
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.tau = np.zeros(n)
+        self.time_limit = np.zeros(n)
+        self.prev_action = np.zeros((n, self.action_dim))
+        self.pending = np.zeros((n, d.latency_steps, 3))
+        self.s_true = np.zeros(n)
+        self.s_est = np.zeros(n)
+        self.path_deviation = np.zeros(n)
+        self.est_pose = np.zeros((n, 3))
+        self.wheel_prev = np.zeros((n, 3))
+        self.odo_scale = np.ones((n, 3))
+        self.measured_twist = np.zeros((n, 3))
+        self.fix_noise = np.zeros((n, 1, 3))
+        self.fix_count = np.zeros(n, dtype=np.int64)
+        self.ref_pose = np.zeros((n, 3))
+        self.ref_velocity = np.zeros((n, 3))
+        self.progress = np.zeros(n)
+        self.arrival_time = np.full(n, np.nan)
+        self.collision = np.zeros(n, dtype=bool)
+        self.done = np.ones(n, dtype=bool)
+        self.metrics = MetricsAccumulator((n,))
+        self.reward_terms: dict[str, NDArray] = {k: np.zeros(n) for k in self.weights}
+        if self.randomised:
+            if isinstance(self.nominal_plant, FirstOrderPlant):
+                self._rand_arrays = {
+                    name: np.broadcast_to(getattr(self.nominal_plant, name), (n, 3)).copy()
+                    for name in ("time_constant", "gain")
+                }
+            else:
+                names = [f for f in RANDOMISED_FIELDS] + ["k_e"]
+                self._rand_arrays = {
+                    name: np.full(n, float(getattr(self.params, name))) for name in names
+                }
+
+    @property
+    def time(self) -> NDArray[np.float64]:
+        """Simulated time of each robot's episode [s] (exact multiples of dt)."""
+        return self.steps * self.config.dt
+
+    @property
+    def pose(self) -> NDArray[np.float64]:
+        return self.state[:, POSE]
+
+    @property
+    def measured_pose(self) -> NDArray[np.float64]:
+        """The pose the controller sees: the odometry estimate, or the true pose."""
+        return self.est_pose if self.uses_odometry else self.state[:, POSE]
+
+    def seed(self, seeds: list[int | None]) -> None:
+        """Give robot ``i`` a generator seeded with ``seeds[i]`` (``None``: fresh entropy)."""
+        self.set_generators([np.random.default_rng(s) for s in seeds])
+
+    def set_generators(self, rngs: list[np.random.Generator]) -> None:
+        """Use these generators from now on; the next resets also draw new field layouts."""
+        self.rngs = list(rngs)
+        self._layouts = [None] * self.n
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, mask: NDArray[np.bool_], track: Any = None) -> None:
+        """Start new episodes for the robots where ``mask`` is true."""
+        idx = np.flatnonzero(mask)
+        if idx.size == 0:
+            return
+        cfg, d = self.config, self.disturbances
+        if self.task_pool:
+            if track is not None:
+                raise ValueError("option 'track' is not available with a task pool")
+            if not self._pool_filled:
+                self._fill_pool()
+        for i in idx:
+            rng = self.rngs[i]
+            if self.task_pool:
+                self.rows[i] = int(rng.integers(self.task_pool))
+            else:
+                self.tables.write(i, *self._sample_task(i, rng, track))
+            start = self.tables.ref[self.rows[i], 0, :3].copy()
+            if cfg.start_noise > 0:
+                start = start + rng.normal(0.0, cfg.start_noise, 3)
+            if self.randomised:
+                plant = randomise_plant(self.nominal_plant, rng, d.param_spread, d.battery_voltage)
+                self._env_plants[i] = plant
+                for name, arr in self._rand_arrays.items():
+                    source = plant if isinstance(plant, FirstOrderPlant) else plant.params
+                    arr[i] = getattr(source, name)
+            self.state[i] = self.nominal_plant.initial_state(start)
+            self.odo_scale[i] = (
+                1.0 + rng.uniform(-d.odometry_scale_error, d.odometry_scale_error, 3)
+                if d.odometry_scale_error > 0
+                else 1.0
+            )
+            duration = self.tables.duration[self.rows[i]]
+            self.time_limit[i] = cfg.time_limit_factor * duration + cfg.settle_time
+            if self.localisation is not None:
+                fixes = int(math.ceil(self.time_limit[i] * self.localisation.rate)) + 2
+                if fixes > self.fix_noise.shape[1]:
+                    grown = np.zeros((self.n, fixes, 3))
+                    grown[:, : self.fix_noise.shape[1]] = self.fix_noise
+                    self.fix_noise = grown
+                self.fix_noise[i, :fixes] = rng.normal(0.0, 1.0, (fixes, 3)) * np.asarray(
+                    self.localisation.noise_std
+                )
+        if self.randomised:
+            self._rebuild_plant()
+        m = mask
+        self.steps[m] = 0
+        self.tau[m] = 0.0
+        self.prev_action[m] = 0.0
+        self.pending[m] = 0.0
+        self.s_true[m] = 0.0
+        self.s_est[m] = 0.0
+        self.est_pose[m] = self.state[m][:, POSE]
+        self.wheel_prev[m] = self.state[m][:, WHEEL_ANGLES]
+        self.measured_twist[m] = 0.0
+        self.fix_count[m] = 0
+        self.arrival_time[m] = np.nan
+        self.collision[m] = False
+        self.done[m] = False
+        self.metrics.reset(m)
+        for terms in self.reward_terms.values():
+            terms[m] = 0.0
+        self._update_path(m)
+        self._update_reference(m)
+
+    def _sample_task(self, i: int, rng: np.random.Generator, track: Any) -> tuple:
+        field = None
+        if self.tasks.tracks is None:
+            if self._layouts[i] is None or self._layout_age[i] >= self.config.layout_episodes:
+                self._layouts[i] = self.tasks.new_layout(rng)
+                self._layout_age[i] = 0
+            self._layout_age[i] += 1
+            field = self._layouts[i]
+        ep = self.tasks.sample(rng, track=track, field=field)
+        return ep.reference, ep.field, ep.name
+
+    def _fill_pool(self) -> None:
+        """Draw the pool's tasks from a generator spawned from robot 0's."""
+        rng = self.rngs[0].spawn(1)[0]
+        layout, age = None, 0
+        for j in range(self.task_pool):
+            if self.tasks.tracks is None and (layout is None or age >= self.config.layout_episodes):
+                layout, age = self.tasks.new_layout(rng), 0
+            age += 1
+            ep = self.tasks.sample(rng, field=layout)
+            self.tables.write(j, ep.reference, ep.field, ep.name)
+        self._pool_filled = True
+
+    def _rebuild_plant(self) -> None:
+        if self.n == 1:
+            self.plant = self._env_plants[0]
+            return
+        arrays = {k: v.copy() for k, v in self._rand_arrays.items()}
+        if isinstance(self.nominal_plant, FirstOrderPlant):
+            self.plant = dataclasses.replace(self.nominal_plant, **arrays)
+        else:
+            params = dataclasses.replace(self.nominal_plant.params, **arrays)
+            self.plant = dataclasses.replace(self.nominal_plant, params=params)
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Advance every robot by one control period.
+
+        ``actions`` ``(N, n)``, validated and clipped. Robots whose episode has ended must be
+        reset first. Returns ``(obs, reward, terminated, truncated)``.
+        """
+        if np.any(self.done):
+            raise RuntimeError("step() on a finished episode; reset it first")
+        a = core.check_action(actions, (self.n, self.action_dim))
+        cfg = self.config
+        dt = cfg.dt
+        plant_input, rate = self._plant_input(a)
+        if self.pending.shape[1]:
+            applied = self.pending[:, 0].copy()
+            self.pending[:, :-1] = self.pending[:, 1:]
+            self.pending[:, -1] = plant_input
+        else:
+            applied = plant_input
+        self.state = self._plant_step(applied, dt)
+        self.steps += 1
+        duration = self.tables.duration[self.rows]
+        self.tau = np.minimum(self.tau + rate * dt, duration)
+        self._update_sensors()
+        progress_before = self.progress.copy()
+        everyone = np.ones(self.n, dtype=bool)
+        self._update_path(everyone)
+        self._update_reference(everyone)
+
+        pose = self.state[:, POSE]
+        diff = self.ref_pose - pose
+        tracking_error = np.hypot(diff[:, 0], diff[:, 1])
+        heading_error = wrap_angle(diff[:, 2])
+        self.metrics.update(self.path_deviation, tracking_error, heading_error)
+        radius = float(self.params.chassis_radius)
+        collision = self.tables.collides(self.rows, pose[:, :2], self.path_deviation, radius)
+        deviated = self.path_deviation > cfg.max_deviation
+        arrived = self._arrived()
+        terminated = collision | deviated | arrived
+        truncated = ~terminated & (self.time >= self.time_limit - 1e-9)
+        self.arrival_time = np.where(arrived, self.time, self.arrival_time)
+        self.collision = collision
+
+        error = tracking_error if self.kind == "tracking" else self.path_deviation
+        terms = core.reward_terms(
+            error,
+            heading_error,
+            a,
+            self.prev_action,
+            self.progress - progress_before,
+            dt / duration,
+            arrived,
+            collision | deviated,
+        )
+        self.reward_terms = terms
+        reward = core.total_reward(terms, self.weights)
+        self.prev_action = a
+        self.done = terminated | truncated
+        return self.observe(), reward, terminated, truncated
+
+    def _plant_step(self, applied: NDArray, dt: float) -> NDArray:
+        voltage = self.config.action == "voltage"
+        if self.n == 1:  # one robot: the plants' scalar fast path
+            plant = self._env_plants[0]
+            fn = plant.step_voltage if voltage else plant.step
+            return fn(self.state[0], applied[0], dt)[None]
+        fn = self.plant.step_voltage if voltage else self.plant.step
+        return fn(self.state, applied, dt)
+
+    def _plant_input(self, a: NDArray) -> tuple[NDArray, NDArray | float]:
+        """Map validated actions to the plants' inputs, and the reference clock rate."""
+        cfg, s = self.config, self.scales
+        if cfg.action == "twist":
+            return a * s.twist, 1.0
+        if cfg.action == "wheel_speed":
+            return body_twist(a * self.params.max_wheel_speed, self.params), 1.0
+        if cfg.action == "voltage":
+            return a * float(self.params.supply_voltage), 1.0
+        rate = 1.0 + cfg.time_warp * a[:, 3] if self.action_dim == 4 else 1.0
+        velocity = self.ref_velocity * np.asarray(rate)[..., None] if self.action_dim == 4 else (
+            self.ref_velocity
+        )
+        error, ff = body_frame_errors(self.measured_pose, self.ref_pose, velocity)
+        base = cascade_twist_body(error, ff, self.gains)
+        cmd = base + cfg.residual_scale * a[:, :3] * s.twist
+        return limit_twist(cmd, s.speed, s.yaw_rate), rate
+
+    def _update_sensors(self) -> None:
+        wheels = self.state[:, WHEEL_ANGLES]
+        if not self.uses_odometry:
+            self.measured_twist = self.state[:, TWIST].copy()
+            return
+        exact = not self.disturbances.encoder_quantisation
+        c_prev = encoder_counts(self.wheel_prev, exact=exact)
+        c_now = encoder_counts(wheels, exact=exact)
+        # a per-wheel calibration error (effective radius) scales the increments it sees
+        c_seen = c_prev + (c_now - c_prev) * self.odo_scale
+        displacement = odometry_displacement(c_prev, c_seen, self.params)
+        est = integrate_pose(self.est_pose, displacement, 1.0)
+        self.wheel_prev = wheels.copy()
+        self.measured_twist = displacement / self.config.dt
+        loc = self.localisation
+        if loc is not None:
+            due = loc.is_due(self.time, self.config.dt)
+            if np.any(due):
+                k = np.minimum(self.fix_count, self.fix_noise.shape[1] - 1)
+                fix = self.state[:, POSE] + self.fix_noise[self.rows, k]
+                est = np.where(due[:, None], loc.correct(est, fix), est)
+                self.fix_count += due
+        self.est_pose = est
+
+    def _update_path(self, mask: NDArray[np.bool_]) -> None:
+        rows = self.rows[mask]
+        window = max(PROJECTION_WINDOW, 3.0 * self.scales.speed * self.config.dt)
+        pose = self.state[mask][:, POSE]
+        s, d = self.tables.project(rows, pose[:, :2], self.s_true[mask], window)
+        self.s_true[mask] = s
+        self.path_deviation[mask] = d
+        if self.uses_odometry:
+            est = self.est_pose[mask]
+            s_est, _ = self.tables.project(rows, est[:, :2], self.s_est[mask], window)
+            self.s_est[mask] = s_est
+        else:
+            self.s_est[mask] = s
+        self.progress[mask] = s / self.tables.length[rows]
+
+    def _update_reference(self, mask: NDArray[np.bool_]) -> None:
+        pose, vel = self.tables.reference_at(self.rows[mask], self.tau[mask])
+        self.ref_pose[mask] = pose
+        self.ref_velocity[mask] = vel
+
+    def _arrived(self) -> NDArray[np.bool_]:
+        cfg = self.config
+        pose = self.state[:, POSE]
+        twist = self.state[:, TWIST]
+        goal = self.tables.goal[self.rows]
+        at_goal = np.hypot(pose[:, 0] - goal[:, 0], pose[:, 1] - goal[:, 1]) <= cfg.goal_tolerance
+        at_rest = (np.hypot(twist[:, 0], twist[:, 1]) <= cfg.rest_speed) & (
+            np.abs(twist[:, 2]) <= 10.0 * cfg.rest_speed
+        )
+        if self.kind == "tracking":
+            ended = self.tau >= self.tables.duration[self.rows] - 1e-12
+        else:
+            ended = self.s_true >= self.tables.length[self.rows] - cfg.goal_tolerance
+        return ended & at_goal & at_rest
+
+    # ------------------------------------------------------------------ observation, reports
+    def observe(self) -> NDArray[np.float32]:
+        """The observation of every robot ``(N, obs_dim)`` (layout: env docstring)."""
+        cfg = self.config
+        k = cfg.preview_points
+        rows = self.rows
+        est = self.measured_pose
+        steps = np.arange(1, k + 1)
+        if self.kind == "tracking":
+            times = self.tau[:, None] + cfg.preview_time * steps
+            preview, _ = self.tables.reference_at(rows[:, None], times)
+            progress = self.tau / self.tables.duration[rows]
+        else:
+            s = self.s_est[:, None] + cfg.preview_distance * steps
+            xy, phi, _ = self.tables.path_at(rows[:, None], s)
+            preview = np.concatenate([xy, phi[..., None]], axis=-1)
+            progress = self.s_est / self.tables.length[rows]
+        p, phi_path, tangent = self.tables.path_at(rows, self.s_est)
+        off = est[:, :2] - p
+        lateral = tangent[:, 0] * off[:, 1] - tangent[:, 1] * off[:, 0]
+        path_error = np.stack([lateral, wrap_angle(phi_path - est[:, 2])], axis=-1)
+        return core.build_observation(
+            est,
+            self.measured_twist,
+            self.ref_pose,
+            self.ref_velocity,
+            preview.reshape(self.n, k, 3),
+            path_error,
+            progress,
+            self.prev_action,
+            self.scales,
+        )
+
+    def episode_metrics(self) -> dict[str, NDArray[np.float64]]:
+        """Metrics of every robot's episode so far (:data:`robotino_gym.metrics.METRIC_UNITS`)."""
+        pose = self.state[:, POSE]
+        goal = self.tables.goal[self.rows]
+        success = ~np.isnan(self.arrival_time)
+        time = np.where(success, self.arrival_time, self.time)
+        return self.metrics.summary(
+            np.hypot(pose[:, 0] - goal[:, 0], pose[:, 1] - goal[:, 1]),
+            time,
+            self.tables.duration[self.rows],
+            success,
+            self.collision,
+        )
+
+    def info(self, i: int) -> dict[str, Any]:
+        """The ``info`` dict of robot ``i`` (single-env style)."""
+        pose = self.state[i, POSE]
+        ref = self.ref_pose[i]
+        return {
+            "task": self.tables.names[self.rows[i]],
+            "time": float(self.time[i]),
+            "reference_time": float(self.tau[i]),
+            "pose": pose.copy(),
+            "pose_estimate": self.measured_pose[i].copy(),
+            "pose_reference": ref.copy(),
+            "tracking_error": float(math.hypot(ref[0] - pose[0], ref[1] - pose[1])),
+            "path_deviation": float(self.path_deviation[i]),
+            "arc_length": float(self.s_true[i]),
+            "collision": bool(self.collision[i]),
+            "is_success": bool(not np.isnan(self.arrival_time[i])),
+            "reward_terms": {k: float(v[i]) for k, v in self.reward_terms.items()},
+        }
+
+
+__all__ = ["KINDS", "PATH_SPACING", "BatchCore"]

@@ -1,0 +1,91 @@
+"""Stable-Baselines3 adapter for the native batch environments (``train`` extra).
+
+:func:`make_sb3_vec_env` returns an SB3 ``VecEnv`` that steps all robots in one NumPy batch, with
+SB3's conventions: automatic reset on ``done``, ``infos[i]["terminal_observation"]`` and
+``infos[i]["TimeLimit.truncated"]``, plus ``is_success`` and ``episode_metrics`` on the final step
+of an episode. Wrap it in ``VecMonitor`` for episode returns and ``VecNormalize`` as usual.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from robotino_gym._optional import require
+from robotino_gym.envs.vector import PathFollowingVectorEnv, SplineTrackingVectorEnv
+
+_VECTOR_ENVS = {
+    "SplineTracking-v0": SplineTrackingVectorEnv,
+    "PathFollowing-v0": PathFollowingVectorEnv,
+}
+
+
+def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwargs: Any):
+    """An SB3 ``VecEnv`` over the native batch env of ``env_id`` (with or without the
+    ``robotino_gym/`` prefix); ``kwargs`` are env config fields and ``task_pool``."""
+    name = env_id.split("/")[-1]
+    if name not in _VECTOR_ENVS:
+        raise ValueError(f"env_id must be one of {sorted(_VECTOR_ENVS)}, got {env_id!r}")
+    vec_env_cls = require("stable_baselines3.common.vec_env").VecEnv
+
+    class RobotinoSB3VecEnv(vec_env_cls):
+        """SB3 view of a :class:`~robotino_gym.envs.vector.RobotinoVectorEnv`."""
+
+        def __init__(self, env):
+            self.env = env
+            super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+            self._actions = None
+            self._seed = seed
+
+        def reset(self):
+            seed = self._seed
+            self._seed = None
+            obs, _ = self.env.reset(seed=seed)
+            return obs
+
+        def seed(self, seed=None):
+            self._seed = seed
+            return [None if seed is None else seed + i for i in range(self.num_envs)]
+
+        def step_async(self, actions):
+            self._actions = np.asarray(actions)
+
+        def step_wait(self):
+            env = self.env
+            obs, reward, terminated, truncated = env.core.step(self._actions)
+            done = terminated | truncated
+            infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+            if np.any(done):
+                idx = np.flatnonzero(done)
+                metrics = env.core.episode_metrics()
+                success = ~np.isnan(env.core.arrival_time)
+                for i in idx:
+                    infos[i] = {
+                        "terminal_observation": obs[i].copy(),
+                        "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
+                        "is_success": bool(success[i]),
+                        "episode_metrics": {k: float(v[i]) for k, v in metrics.items()},
+                    }
+                env.core.reset(done)
+                obs = obs.copy()
+                obs[done] = env.core.observe()[done]
+            return obs, reward.astype(np.float32), done, infos
+
+        def close(self):
+            self.env.close()
+
+        def get_attr(self, attr_name, indices=None):
+            return [getattr(self.env, attr_name)] * len(self._get_indices(indices))
+
+        def set_attr(self, attr_name, value, indices=None):
+            setattr(self.env, attr_name, value)
+
+        def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+            method = getattr(self.env, method_name)
+            return [method(*method_args, **method_kwargs)] * len(self._get_indices(indices))
+
+        def env_is_wrapped(self, wrapper_class, indices=None):
+            return [False] * len(self._get_indices(indices))
+
+    return RobotinoSB3VecEnv(_VECTOR_ENVS[name](num_envs=num_envs, **kwargs))

@@ -1,0 +1,115 @@
+"""The native batch environment: equivalence with the single env, autoreset, SB3 adapter."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import robotino_gym
+from robotino_gym.envs.vector import SplineTrackingVectorEnv
+
+IDS = robotino_gym.ENV_IDS
+
+
+def test_make_vec_uses_native_batch_env():
+    envs = gym.make_vec(IDS[0], num_envs=4)
+    assert isinstance(envs.unwrapped, SplineTrackingVectorEnv)
+    assert envs.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    obs, info = envs.reset(seed=0)
+    assert obs.shape == (4, *envs.single_observation_space.shape)
+    assert envs.observation_space.contains(obs)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"tasks": "examples"},
+        {"tasks": "llsf", "disturbances": "realistic"},
+        {"tasks": "examples", "plant": "motor", "disturbances": "realistic", "action": "residual"},
+    ],
+)
+def test_sub_env_equals_single_env(env_id, kwargs):
+    n, seed, steps = 3, 21, 250
+    batch = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+    singles = [gym.make(env_id, **kwargs).unwrapped for _ in range(n)]
+    obs_b, _ = batch.reset(seed=seed)
+    obs_s = [env.reset(seed=seed + i)[0] for i, env in enumerate(singles)]
+    np.testing.assert_allclose(obs_b, np.stack(obs_s), atol=1e-9)
+    rng = np.random.default_rng(0)
+    ended = 0
+    for _ in range(steps):
+        actions = rng.uniform(-0.3, 0.3, batch.action_space.shape).astype(np.float32)
+        obs_b, rew_b, term_b, trunc_b, info_b = batch.step(actions)
+        for i, env in enumerate(singles):
+            o, r, te, tr, _ = env.step(actions[i])
+            assert te == term_b[i] and tr == trunc_b[i]
+            assert abs(r - rew_b[i]) < 1e-9
+            if te or tr:
+                ended += 1
+                np.testing.assert_allclose(info_b["final_obs"][i], o, atol=1e-6)
+                o, _ = env.reset()
+            np.testing.assert_array_equal(obs_b[i], o)
+
+
+def test_autoreset_same_step_reports_final_info():
+    envs = gym.make_vec(IDS[0], num_envs=2, tasks="examples", max_deviation=0.01)
+    envs.reset(seed=1)
+    for _ in range(100):
+        obs, _, term, trunc, info = envs.step(np.ones((2, 3), dtype=np.float32))
+        if np.any(term | trunc):
+            done = term | trunc
+            assert np.array_equal(info["_final_obs"], done)
+            assert set(info["final_info"]["episode_metrics"]) >= {"max_path_error_mm", "success"}
+            # the returned observation is already the new episode's first
+            assert np.all(np.abs(obs[done][:, 0:3]) < 1e-6)
+            return
+    pytest.fail("no episode ended")
+
+
+def test_batch_env_bad_actions():
+    envs = gym.make_vec(IDS[0], num_envs=2, vectorization_mode="vector_entry_point")
+    with pytest.raises(gym.error.ResetNeeded):
+        envs.step(np.zeros((2, 3), dtype=np.float32))
+    envs.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        envs.step(np.full((2, 3), np.nan, dtype=np.float32))
+    with pytest.raises(ValueError, match="shape"):
+        envs.step(np.zeros((3, 3), dtype=np.float32))
+    with pytest.raises(ValueError, match="reset options"):
+        envs.reset(options={"bogus": 1})
+
+
+def test_task_pool_large_batch():
+    envs = gym.make_vec(IDS[0], num_envs=64, vectorization_mode="vector_entry_point", task_pool=8)
+    obs, _ = envs.reset(seed=0)
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        obs, rew, term, trunc, _ = envs.step(rng.uniform(-1, 1, (64, 3)).astype(np.float32))
+        assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew))
+    assert len(set(envs.unwrapped.core.rows.tolist())) > 1
+
+
+def test_sb3_adapter_trains_and_reports_terminal_observation():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from robotino_gym.envs.sb3 import make_sb3_vec_env
+
+    venv = make_sb3_vec_env(IDS[0], num_envs=4, seed=0, tasks="examples", max_deviation=0.02)
+    obs = venv.reset()
+    assert obs.shape == (4, venv.observation_space.shape[0])
+    seen_terminal = False
+    for _ in range(200):
+        venv.step_async(np.ones((4, 3), dtype=np.float32))
+        obs, rew, done, infos = venv.step_wait()
+        for i in np.flatnonzero(done):
+            assert "terminal_observation" in infos[i] and "TimeLimit.truncated" in infos[i]
+            seen_terminal = True
+    assert seen_terminal
+    model = PPO("MlpPolicy", VecMonitor(venv), n_steps=64, batch_size=64, n_epochs=1, seed=0)
+    model.learn(256)
+    assert model.num_timesteps >= 256

@@ -436,35 +436,38 @@ class BatchCore:
         return ended & at_goal & at_rest
 
     # ------------------------------------------------------------------ observation, reports
-    def observe(self) -> NDArray[np.float32]:
-        """The observation of every robot ``(N, obs_dim)`` (layout: env docstring)."""
+    def observe(self, mask: NDArray[np.bool_] | None = None) -> NDArray[np.float32]:
+        """The observation ``(N, obs_dim)`` of every robot, or ``(M, obs_dim)`` of those in
+        ``mask`` (layout: env docstring)."""
         cfg = self.config
         k = cfg.preview_points
-        rows = self.rows
-        est = self.measured_pose
+        sel = slice(None) if mask is None else np.flatnonzero(mask)
+        rows = self.rows[sel]
+        est = self.measured_pose[sel]
+        tau, s_est = self.tau[sel], self.s_est[sel]
         steps = np.arange(1, k + 1)
         if self.kind == "tracking":
-            times = self.tau[:, None] + cfg.preview_time * steps
+            times = tau[:, None] + cfg.preview_time * steps
             preview, _ = self.tables.reference_at(rows[:, None], times)
-            progress = self.tau / self.tables.duration[rows]
+            progress = tau / self.tables.duration[rows]
         else:
-            s = self.s_est[:, None] + cfg.preview_distance * steps
+            s = s_est[:, None] + cfg.preview_distance * steps
             xy, phi, _ = self.tables.path_at(rows[:, None], s)
             preview = np.concatenate([xy, phi[..., None]], axis=-1)
-            progress = self.s_est / self.tables.length[rows]
-        p, phi_path, tangent = self.tables.path_at(rows, self.s_est)
+            progress = s_est / self.tables.length[rows]
+        p, phi_path, tangent = self.tables.path_at(rows, s_est)
         off = est[:, :2] - p
         lateral = tangent[:, 0] * off[:, 1] - tangent[:, 1] * off[:, 0]
         path_error = np.stack([lateral, wrap_angle(phi_path - est[:, 2])], axis=-1)
         return core.build_observation(
             est,
-            self.measured_twist,
-            self.ref_pose,
-            self.ref_velocity,
-            preview.reshape(self.n, k, 3),
+            self.measured_twist[sel],
+            self.ref_pose[sel],
+            self.ref_velocity[sel],
+            preview.reshape(len(rows), k, 3),
             path_error,
             progress,
-            self.prev_action,
+            self.prev_action[sel],
             self.scales,
         )
 

@@ -73,30 +73,41 @@ def build_observation(
     prev_action:
         ``(..., n)`` previous action in [-1, 1].
     """
+    k = preview_poses.shape[-2]
+    n_act = prev_action.shape[-1]
+    out = np.empty((*est_pose.shape[:-1], observation_size(k, n_act)))
     phi = est_pose[..., 2]
-    diff = ref_pose - est_pose
-    e_xy = world_to_body(diff[..., :2], phi)
-    e_phi = wrap_angle(diff[..., 2])
-    ff = world_to_body(ref_velocity, phi)
-    rel = preview_poses - est_pose[..., None, :]
-    prev_xy = world_to_body(rel[..., :2], phi[..., None])
-    prev_phi = wrap_angle(rel[..., 2])
-    twist_scale = scales.twist
-    parts = [
-        e_xy / scales.position,
-        (e_phi / np.pi)[..., None],
-        ff / twist_scale,
-        measured_twist / twist_scale,
-        np.concatenate([prev_xy / PREVIEW_SCALE, (prev_phi / np.pi)[..., None]], axis=-1).reshape(
-            *preview_poses.shape[:-2], -1
-        ),
-        (path_error[..., 0] / scales.position)[..., None],
-        (path_error[..., 1] / np.pi)[..., None],
-        np.asarray(progress, dtype=float)[..., None],
-        prev_action,
-    ]
-    obs = np.concatenate(parts, axis=-1)
-    return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+    c, sn = np.cos(phi), np.sin(phi)
+    inv_pos = 1.0 / scales.position
+    inv_v = 1.0 / scales.speed
+    inv_w = 1.0 / scales.yaw_rate
+    # pose error in the body frame (2.4)
+    dx = ref_pose[..., 0] - est_pose[..., 0]
+    dy = ref_pose[..., 1] - est_pose[..., 1]
+    out[..., 0] = (c * dx + sn * dy) * inv_pos
+    out[..., 1] = (c * dy - sn * dx) * inv_pos
+    out[..., 2] = wrap_angle(ref_pose[..., 2] - phi) / np.pi
+    # feed-forward and measured twist
+    vx, vy = ref_velocity[..., 0], ref_velocity[..., 1]
+    out[..., 3] = (c * vx + sn * vy) * inv_v
+    out[..., 4] = (c * vy - sn * vx) * inv_v
+    out[..., 5] = ref_velocity[..., 2] * inv_w
+    out[..., 6:8] = measured_twist[..., :2] * inv_v
+    out[..., 8] = measured_twist[..., 2] * inv_w
+    # preview points relative to the robot, body frame
+    px = preview_poses[..., 0] - est_pose[..., 0, None]
+    py = preview_poses[..., 1] - est_pose[..., 1, None]
+    cc, ss = c[..., None], sn[..., None]
+    end = 9 + 3 * k
+    out[..., 9:end:3] = (cc * px + ss * py) / PREVIEW_SCALE
+    out[..., 10:end:3] = (cc * py - ss * px) / PREVIEW_SCALE
+    out[..., 11:end:3] = wrap_angle(preview_poses[..., 2] - phi[..., None]) / np.pi
+    out[..., end] = path_error[..., 0] * inv_pos
+    out[..., end + 1] = path_error[..., 1] / np.pi
+    out[..., end + 2] = progress
+    out[..., end + 3 :] = prev_action
+    np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
+    return out.astype(np.float32)
 
 
 def reward_terms(

@@ -69,7 +69,7 @@ def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwar
                     }
                 env.core.reset(done)
                 obs = obs.copy()
-                obs[done] = env.core.observe()[done]
+                obs[done] = env.core.observe(done)
             return obs, reward.astype(np.float32), done, infos
 
         def close(self):

@@ -139,7 +139,7 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
             infos["final_info"], infos["_final_info"] = final_info, done.copy()
             self.core.reset(done)
             obs = obs.copy()
-            obs[done] = self.core.observe()[done]
+            obs[done] = self.core.observe(done)
         return obs, reward, terminated, truncated, infos
 
     def _infos(self) -> dict[str, Any]:

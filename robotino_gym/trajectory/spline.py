@@ -5,12 +5,13 @@ The path is built in three steps:
 1. Natural cubic splines x(k), y(k) over the waypoint index k = 0..n (3.23-3.26), one per
    coordinate, so vertical and looping paths need no special case.
 2. Arc length of each piece by quadrature of |r'(k)| (3.34): composite Gauss-Legendre on
-   `_TABLE_STEPS` sub-intervals per piece, which also gives a dense table s(k).
+   `_TABLE_STEPS` sub-intervals per piece (more near tight turns), which also gives a dense
+   table s(k).
 3. Re-parametrisation by arc length s, in one of two ways:
 
    * ``"exact"``: k(s) is the quintic Hermite interpolant of the table (s_i, k_i) with the exact
-     derivatives dk/ds = 1/|r'(k_i)| and d2k/ds2 (steps where |r'| varies fast are split); the
-     path is r(k(s)), its derivatives follow by the chain rule, so |dr/ds| = 1 and the curve is
+     derivatives dk/ds = 1/|r'(k_i)| and d2k/ds2 (accurate to 0.1 um, checked); the path is
+     r(k(s)), its derivatives follow by the chain rule, so |dr/ds| = 1 and the curve is
      the index spline itself.
    * ``"thesis"``: natural splines x(s), y(s) re-fitted through the waypoints at their arc lengths
      and `intermediate_points` points per piece (3.35-3.37, figure 3.5). This only approximates the
@@ -33,7 +34,7 @@ __all__ = ["SplinePath"]
 Reparam = Literal["exact", "thesis"]
 
 _TABLE_STEPS = 16  # sub-intervals per spline piece for the arc-length table
-_SPEED_RATIO = 1.2  # table steps where |r'(k)| varies more are split in four ...
+_TABLE_TOL = 1e-7  # [m] position error of k(s) at which a table step is split in four ...
 _REFINE_LEVELS = 6  # ... up to this many times
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(5)  # on [-1, 1]
 _DUPLICATE_TOL = 1e-9  # [m] consecutive waypoints closer than this count as equal
@@ -164,28 +165,21 @@ class SplinePath:
         if reparam == "thesis":  # intermediate points must lie on the table
             steps = (self._intermediate + 1) * -(-_TABLE_STEPS // (self._intermediate + 1))
         base = np.linspace(0.0, n, n * steps + 1)
-        jet_tab = self._jet_k(base)
+        jet_base = self._jet_k(base)
         if steps == _TABLE_STEPS:
-            self._check_cusps(jet_tab[:, 2:4], base)
+            self._check_cusps(jet_base[:, 2:4], base)
         else:  # the turn-back test always on 16 steps per piece (the planner relies on that)
             k_cusp = np.linspace(0.0, n, n * _TABLE_STEPS + 1)
             self._check_cusps(self._jet_k(k_cusp)[:, 2:4], k_cusp)
-        k_tab, is_base, speed = self._refine(base)
-        s_tab = np.concatenate([[0.0], np.cumsum(0.5 * np.diff(k_tab) * (speed @ _GAUSS_WEIGHTS))])
-        if k_tab.size != base.size:
-            jet_tab = self._jet_k(k_tab)
-        dr_tab = jet_tab[:, 2:4]
+        k_tab, is_base, s_tab, jet_tab, k_of_s = self._table(base, jet_base)
         s_base = s_tab[is_base]
         self._knots = s_base[::steps].copy()
         self._knots.setflags(write=False)
         self._length = float(s_tab[-1])
 
         if reparam == "exact":
-            # k(s) through the table with the exact dk/ds = 1/|r'| and d2k/ds2 = -r'.r''/|r'|^4
-            speed_tab = _norm(dr_tab)
-            ddk = -np.sum(dr_tab * jet_tab[:, 4:6], axis=-1) / speed_tab**4
-            self._k_of_s = _quintic_hermite(s_tab, k_tab, 1.0 / speed_tab, ddk)
-            tangent_tab = dr_tab
+            self._k_of_s = k_of_s
+            tangent_tab = jet_tab[:, 2:4]
         else:
             # (3.35)-(3.37): x(s), y(s) through the knots and the intermediate points
             stride = steps // (self._intermediate + 1)
@@ -204,28 +198,41 @@ class SplinePath:
         turn -= (2.0 * np.pi) * np.round(turn / (2.0 * np.pi))
         self._heading_tab = np.concatenate([raw[:1], raw[0] + np.cumsum(turn)])
 
-    def _refine(self, k_tab: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        """Split table steps over which |r'(k)| varies by more than `_SPEED_RATIO`.
+    def _table(
+        self, k_tab: NDArray, jet_tab: NDArray
+    ) -> tuple[NDArray, NDArray, NDArray, NDArray, PPoly]:
+        """Arc-length table s(k) by quadrature (3.34) and its inverse k(s), refined as needed.
 
-        Near a tight turn the speed |r'(k)| dips steeply, and k(s) would bend too fast for its
-        interpolant. Returns the table, a mask of the original nodes and |r'| at the quadrature
-        nodes of each step.
+        k(s) is the quintic Hermite interpolant through the table with the exact derivatives
+        dk/ds = 1/|r'| and d2k/ds2 = -r'.r''/|r'|^4. Each step is checked at its middle, where
+        s is known by quadrature too; steps whose position error exceeds `_TABLE_TOL` (near
+        tight turns, where |r'(k)| dips) are split in four, up to `_REFINE_LEVELS` times.
+        Returns k, a mask of the original nodes, s, the index-spline jet at k and k(s).
         """
         is_base = np.ones(k_tab.size, dtype=bool)
         for level in range(_REFINE_LEVELS + 1):
-            half = 0.5 * np.diff(k_tab)
-            nodes = (k_tab[:-1] + half)[:, None] + half[:, None] * _GAUSS_NODES
-            speed = _norm(self._jet_k(nodes)[..., 2:4])
+            step = np.diff(k_tab)
+            quarter = 0.25 * step
+            centres = k_tab[:-1, None] + quarter[:, None] * np.array([1.0, 3.0])
+            nodes = centres[..., None] + quarter[:, None, None] * _GAUSS_NODES
+            halves = quarter[:, None] * (_norm(self._jet_k(nodes)[..., 2:4]) @ _GAUSS_WEIGHTS)
+            s_tab = np.concatenate([[0.0], np.cumsum(halves.sum(axis=1))])
+            r1, r2 = jet_tab[:, 2:4], jet_tab[:, 4:6]
+            speed = _norm(r1)
+            k_of_s = _quintic_hermite(s_tab, k_tab, 1.0 / speed, -_dot(r1, r2) / speed**4)
             if level == _REFINE_LEVELS:
                 break
-            bad = np.flatnonzero(speed.max(axis=1) > _SPEED_RATIO * speed.min(axis=1))
+            middle = k_tab[:-1] + 0.5 * step
+            miss = np.abs(k_of_s(s_tab[:-1] + halves[:, 0]) - middle)
+            bad = np.flatnonzero(miss * _norm(self._jet_k(middle)[:, 2:4]) > _TABLE_TOL)
             if not bad.size:
                 break
-            new = (k_tab[bad, None] + 2.0 * half[bad, None] * np.array([0.25, 0.5, 0.75])).ravel()
+            new = (k_tab[bad, None] + step[bad, None] * np.array([0.25, 0.5, 0.75])).ravel()
             order = np.argsort(np.concatenate([k_tab, new]), kind="stable")
             k_tab = np.concatenate([k_tab, new])[order]
             is_base = np.concatenate([is_base, np.zeros(new.size, dtype=bool)])[order]
-        return k_tab, is_base, speed
+            jet_tab = self._jet_k(k_tab)
+        return k_tab, is_base, s_tab, jet_tab, k_of_s
 
     @staticmethod
     def _check_cusps(tangents: NDArray, k_tab: NDArray) -> None:

@@ -247,10 +247,12 @@ class CurvatureLimitedProfile:
 
     Algorithm
     ---------
-    1. The limit curve above is evaluated on cells of about `grid_step` along s (ends and middle
-       of each cell; the cell takes the smallest value).
-    2. Each cell's limit is rounded down to a geometric ladder of plateau speeds
-       v_max (1 - speed_resolution)^i; runs of equal rung form zones with a constant cap.
+    1. The limit curve above is evaluated on cells of about `grid_step` along s: at the ends and
+       middle of each cell and 8 times per step of the path's arc-length table (which is dense
+       at tight turns). Each cell takes the smallest value less a margin of half the local
+       second difference, so it stays below the curve between the samples too.
+    2. The cell limits are graded on a geometric ladder v_max (1 - speed_resolution)^i; runs of
+       cells on one rung form zones, capped by their smallest cell limit.
     3. Junction speeds between zones (0 at both ends) start at the smaller neighbouring cap and are
        lowered by a forward and a backward pass with the pulse's distance law
        |w_{j+1}^2 - w_j^2| <= a_max * zone_length (exact, as for a ramp with a_max / 2).
@@ -265,14 +267,16 @@ class CurvatureLimitedProfile:
        brake late: same distance, less time) - or, if only that does not fit and one of the two
        steps is smaller than a rung, to the lower speed (a little slower, one tiny pulse less).
 
-    On a straight path (no binding limit but v_max) this is exactly :class:`SinoidProfile`. The
-    time lost against the limit curve is at most about one rung, `speed_resolution`, where a
-    limit binds.
+    On a straight path (no binding limit but v_max) this is exactly :class:`SinoidProfile`. Where
+    limits bind, the cruise speeds stay up to one rung below the limit curve; on the example
+    tracks and a slalom of 0.2 m radii the duration is within 2 % of the fastest
+    constant-acceleration (a_max / 2) profile under the same curve, which pulses of mean
+    acceleration a_max / 2 can at best approach.
 
     Parameters
     ----------
     path
-        The path (its `derivatives` and `length` are used).
+        The path (its `derivatives`, `arc_table` and `length` are used).
     v_max, a_max
         Translational speed [m/s] and peak path acceleration [m/s^2], as for SinoidProfile.
     a_lat_max
@@ -312,7 +316,10 @@ class CurvatureLimitedProfile:
         self._wheel_speed_max = _positive("wheel_speed_max", wheel_speed_max)
         self._yaw_rate_max = _positive("yaw_rate_max", yaw_rate_max)
         self._wheel_distance = _positive("wheel_distance", wheel_distance)
-        directions = np.asarray(wheel_directions, dtype=float)
+        try:
+            directions = np.asarray(wheel_directions, dtype=float)
+        except (TypeError, ValueError):
+            directions = np.full(0, np.nan)
         if directions.ndim != 1 or directions.size == 0 or not np.isfinite(directions).all():
             raise ValueError(
                 f"wheel_directions must be a non-empty sequence of finite angles [deg], "

@@ -1,0 +1,267 @@
+"""The evaluation script: acceptance of the baseline, output files, resume, statistics."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from baselines import evaluate, report
+from robotino_gym.envs.config import DISTURBANCE_ITEMS, NONE, REALISTIC, EnvConfig
+from robotino_gym.field import example_tracks, thesis_tracks
+
+THESIS = {"plant": "first_order", "disturbances": "none", "dt": 0.02, "k_p": 8.0}
+JSON_TRACK_KEYS = {
+    "name": str,
+    "episodes": int,
+    "success_rate": float,
+    "mse_path_mm2": float,
+    "rms_path_error_mm": float,
+    "max_path_error_mm": float,
+    "goal_error_mm": float,
+    "transport_time_s": float,
+    "planned_time_s": float,
+}
+
+
+# --------------------------------------------------------------------------- acceptance
+@pytest.mark.parametrize(
+    ("source", "tracks"), [("examples", example_tracks()), ("thesis", thesis_tracks())]
+)
+def test_baseline_meets_the_thesis_bounds(source, tracks):
+    """First-order plant, no disturbances, thesis settings: 100 % success, max path deviation
+    <= 20 mm, goal deviation <= 1.04 mm (the thesis' real-robot bounds) on every track."""
+    names = [t.name for t in tracks]
+    assert all(t.v_max == 0.5 and t.a_max == 0.35 for t in tracks)
+    records = evaluate.run_episodes(
+        "baseline",
+        "SplineTracking-v0",
+        {**THESIS, "tasks": source},
+        names,
+        episodes=1,
+        seed=0,
+        progress=False,
+    )
+    assert [r["track"] for r in records] == names
+    for r in records:
+        assert r["success"] and not r["collision"], r
+        assert r["max_path_error_mm"] <= 20.0, r
+        assert r["goal_error_mm"] <= 1.04, r
+        # without disturbances the estimate is the truth
+        assert r["max_path_error_est_mm"] == pytest.approx(r["max_path_error_mm"], abs=1e-4)
+        assert r["goal_error_est_mm"] == pytest.approx(r["goal_error_mm"], abs=1e-4)
+
+
+# --------------------------------------------------------------------------- smoke run
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval")
+    result = evaluate.main(
+        ["--episodes", "1", "--tracks", "examples", "--out", str(out), "--no-progress"]
+    )
+    return out, result
+
+
+def test_smoke_json(smoke):
+    out, result = smoke
+    data = json.loads((out / "results.json").read_text())
+    assert data == json.loads(json.dumps(result))
+    assert data["policy"] == "baseline"
+    assert data["plant"] == "first_order"
+    assert data["disturbances"] == "none"
+    assert data["env_kwargs"]["dt"] == 0.02 and data["env_kwargs"]["k_p"] == 8.0
+    assert [t["name"] for t in data["tracks"]] == [t.name for t in example_tracks()]
+    for t in data["tracks"]:
+        for key, kind in JSON_TRACK_KEYS.items():
+            assert isinstance(t[key], kind), (key, t[key])
+        assert t["episodes"] == 1 and t["success_rate"] == 1.0
+        assert 0 < t["max_path_error_mm"] <= 20.0
+        assert t["rms_path_error_mm"] == pytest.approx(math.sqrt(t["mse_path_mm2"]))
+        assert t["transport_time_s"] == pytest.approx(t["planned_time_s"], abs=0.1)
+
+
+def test_smoke_jsonl(smoke):
+    out, result = smoke
+    records = evaluate.read_records(out / evaluate.RECORDS_FILE)
+    assert len(records) == 3
+    by_name = {t["name"]: t for t in result["tracks"]}
+    for r in records:
+        assert r["policy"] == "baseline" and r["episode"] == 0 and r["seed"] == 0
+        assert r["success"] is True
+        assert r["mse_path_mm2"] == pytest.approx(by_name[r["track"]]["mse_path_mm2"])
+        trace = r["trace"]
+        n = r["steps"] + 1
+        assert len(trace["time"]) == len(trace["driven_path"]) == len(trace["reference_path"]) == n
+        dev = np.asarray(trace["path_deviation_mm"][1:])
+        assert dev.max() == pytest.approx(r["max_path_error_mm"], abs=1e-3)
+        assert np.mean(dev**2) == pytest.approx(r["mse_path_mm2"], rel=1e-3)
+
+
+def test_smoke_pictures(smoke):
+    out, _ = smoke
+    pngs = sorted(out.glob("*.png"))
+    assert [p.name for p in pngs] == sorted(f"track_{t.name}.png" for t in example_tracks())
+    for p in pngs:
+        data = p.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+
+
+def test_resume_skips_finished_episodes(tmp_path):
+    args = ["--tracks", "examples", "--episodes", "1", "--out", str(tmp_path)]
+    args += ["--no-plots", "--no-progress"]
+    evaluate.main(args)
+    path = tmp_path / evaluate.RECORDS_FILE
+    lines = path.read_text().splitlines()
+    assert len(lines) == 3
+    # an interrupted run: two complete lines and a torn third one
+    path.write_text(lines[0] + "\n" + lines[1] + "\n" + lines[2][: len(lines[2]) // 2])
+    result = evaluate.main([*args, "--resume"])
+    records = evaluate.read_records(path)
+    assert len(records) == 3  # the torn line is skipped, only the missing episode was run
+    assert records[:2] == [json.loads(lines[0]), json.loads(lines[1])]
+    redo, first = records[2], json.loads(lines[2])
+    assert redo["track"] == first["track"]
+    assert redo["mse_path_mm2"] == first["mse_path_mm2"]  # same seed, same episode
+    assert [t["episodes"] for t in result["tracks"]] == [1, 1, 1]
+    evaluate.main([*args, "--resume"])  # nothing left to do
+    assert len(path.read_text().splitlines()) == 4  # 3 records + the torn line's remains
+    evaluate.main([*args, "--resume", "--plant", "kinematic"])  # other settings: run anew
+    assert len(evaluate.read_records(path)) == 6
+
+
+# --------------------------------------------------------------------------- statistics
+def record(track, episode, mse, max_err, goal, success=True):
+    return {
+        "track": track,
+        "episode": episode,
+        "seed": episode,
+        "mse_path_mm2": mse,
+        "rms_path_error_mm": math.sqrt(mse),
+        "max_path_error_mm": max_err,
+        "goal_error_mm": goal,
+        "rms_tracking_error_mm": 1.0,
+        "max_tracking_error_mm": 2.0,
+        "rms_heading_error_deg": 0.1,
+        "transport_time_s": 10.0 + episode,
+        "planned_time_s": 10.0,
+        "success": success,
+        "collision": False,
+        "goal_error_est_mm": None,
+    }
+
+
+def test_summarise_means_max_and_std():
+    records = [
+        record("a", 0, 80.0, 15.0, 0.5),
+        record("a", 1, 100.0, 19.0, 1.0, success=False),
+        record("b", 0, 50.0, 10.0, 0.2),
+    ]
+    s = evaluate.summarise(records)
+    assert s["episodes"] == 3 and s["success_rate"] == pytest.approx(2 / 3)
+    a, b = s["tracks"]
+    assert (a["name"], b["name"]) == ("a", "b")
+    assert a["episodes"] == 2 and a["success_rate"] == 0.5
+    assert a["mse_path_mm2"] == 90.0 and a["mse_path_mm2_std"] == 10.0
+    assert a["max_path_error_mm"] == 19.0 and a["max_path_error_mm_mean"] == 17.0
+    assert a["goal_error_mm"] == 0.75 and a["transport_time_s"] == 10.5
+    assert a["goal_error_est_mm"] is None
+    assert a["seeds"] == [0, 1]
+    assert b["max_path_error_mm"] == 10.0 and b["mse_path_mm2_std"] == 0.0
+
+
+def test_ablation_switches_one_item_at_a_time():
+    settings = evaluate.ablation_settings()
+    names = [name for name, _ in settings]
+    n = len(DISTURBANCE_ITEMS)
+    assert names[0] == "none" and names[n + 1] == "realistic (all)"
+    assert len(settings) == 2 * n + 2
+    alone, leave_out = settings[1 : n + 1], settings[n + 2 :]
+    for (_, overrides), item in zip(alone, DISTURBANCE_ITEMS, strict=True):
+        resolved = EnvConfig(plant="motor", **overrides).resolved_disturbances
+        changed = [f for f in DISTURBANCE_ITEMS if getattr(resolved, f) != getattr(NONE, f)]
+        assert changed == [item]
+    for (name, overrides), item in zip(leave_out, DISTURBANCE_ITEMS, strict=True):
+        assert name == f"all but {item}"
+        resolved = EnvConfig(plant="motor", **overrides).resolved_disturbances
+        same = [f for f in DISTURBANCE_ITEMS if getattr(resolved, f) == getattr(REALISTIC, f)]
+        assert sorted(set(DISTURBANCE_ITEMS) - set(same)) == [item]
+        assert getattr(resolved, item) == getattr(NONE, item)
+
+
+def test_args_all_have_help_and_defaults():
+    docs = evaluate._field_docs(evaluate.Args)
+    assert set(docs) == {f for f in evaluate.Args.__dataclass_fields__}
+    args = evaluate.parse_args([])
+    assert args.policy == ["baseline"] and args.tracks is None and args.out == "results"
+    args = evaluate.parse_args(["--policy", "baseline", "--policy", "m.zip", "--resume"])
+    assert args.policy == ["baseline", "m.zip"] and args.resume
+
+
+def test_default_episodes():
+    args = evaluate.parse_args([])
+    assert evaluate._episodes(args, "thesis", {}) == 10
+    assert evaluate._episodes(args, "examples", {}) == 1
+    assert evaluate._episodes(args, "examples", {"start_noise": 0.01}) == 10
+    assert evaluate._episodes(evaluate.parse_args(["--episodes", "3"]), "thesis", {}) == 3
+
+
+# --------------------------------------------------------------------------- thesis numbers
+def test_thesis_ranges_match_the_runs():
+    for number, runs in report.THESIS_RUNS.items():
+        for key, values in runs.items():
+            assert len(values) == 10
+            lo, hi = report.THESIS_RANGES[number][key]
+            assert min(values) == pytest.approx(lo, abs=0.051)
+            assert max(values) == pytest.approx(hi, abs=0.051)
+
+
+def test_thesis_table_layout():
+    records = [
+        {**record(name, i, 10.0 + i, 12.0, 0.5), "track": name}
+        for name in ("t1", "t2", "t3")
+        for i in range(10)
+    ]
+    text = report.format_thesis_tables(records, ["t1", "t2", "t3"])
+    assert "thesis table C.1" in text and "thesis table C.3" in text
+    assert "run 10" in text and "107.89" in text and "118.07" in text  # thesis values
+    assert "19.00" in text  # run 10 of t1: 10 + 9
+    assert text.count("10/10 runs succeeded") == 3
+
+
+# --------------------------------------------------------------------------- SB3 models
+def test_load_sb3_model_with_vecnormalize(tmp_path):
+    sb3 = pytest.importorskip("stable_baselines3")
+    import pickle
+
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    kwargs = {"tasks": "examples", "max_deviation": 0.05}
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("robotino_gym/SplineTracking-v0", **kwargs)]))
+    model = sb3.PPO("MlpPolicy", venv, n_steps=64, policy_kwargs={"net_arch": [8]}, seed=0)
+    run = tmp_path / "SplineTracking-v0__ppo__0__1"
+    run.mkdir()
+    model.save(run / "model.zip")
+    venv.obs_rms.mean[:] = 0.5  # statistics that must be applied
+    with (run / "vecnormalize.pkl").open("wb") as f:
+        pickle.dump(venv, f)
+
+    env = gym.make("robotino_gym/SplineTracking-v0", **kwargs)
+    policy = evaluate.load_policy(str(run / "model.zip"), env)  # algo from the folder name
+    assert isinstance(policy, evaluate.NormalizedPolicy)
+    obs, _ = env.reset(seed=0)
+    action, _ = policy.predict(obs)
+    expected, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
+    np.testing.assert_array_equal(action, expected)
+    records = evaluate.run_episodes(
+        policy, "SplineTracking-v0", kwargs, ["lane_change"], 1, seed=0, progress=False
+    )
+    assert len(records) == 1 and records[0]["track"] == "lane_change"
+    unnamed = tmp_path / "model.zip"
+    unnamed.write_bytes(b"")
+    with pytest.raises(ValueError, match="algo"):
+        evaluate.load_policy(str(unnamed), env)
+    with pytest.raises(ValueError, match="policy must be"):
+        evaluate.load_policy(str(tmp_path / "missing.zip"), env)

@@ -1,0 +1,2 @@
+"""Benchmarks of robotino_gym: ``python -m benchmarks.run``, ``python -m benchmarks.soak``,
+``python -m benchmarks.plan_task``."""

@@ -1,0 +1,164 @@
+"""The benchmark suite and the soak: every key measured, verdicts consistent, atomic output."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import robotino_gym
+from benchmarks import run as bench
+from benchmarks import soak
+
+ROOT = Path(__file__).resolve().parents[1]
+SCALARS = (
+    "single_env_steps_per_s",
+    "cartpole_steps_per_s",
+    "motor_batch_env_steps_per_s",
+    "reset_ms_median",
+    "reset_ms_p95",
+    "ppo_steps_per_s",
+    "cartpole_ppo_steps_per_s",
+    "ppo_sb3_batch_steps_per_s",
+    "batch_rss_mb",
+    "episodes_per_s",
+)
+PER_N = ("batch_env_steps_per_s", "cartpole_vec_steps_per_s")
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "results.json"
+    printed = bench.main(["--smoke", "--json", str(out)])
+    return out, printed, json.loads(out.read_text())
+
+
+def test_smoke_run_writes_every_key_as_a_number(smoke):
+    path, _, data = smoke
+    for key in SCALARS:
+        assert _is_number(data[key]), key
+    for key in PER_N:
+        assert sorted(data[key], key=int) == ["1", "64", "1024", "4096"]
+        assert all(_is_number(v) and v > 0 for v in data[key].values()), key
+    assert data["reset_ms_p95"] >= data["reset_ms_median"] > 0
+    assert data["batch_rss_mb"] > data["batch_rss_baseline_mb"] > 0
+    machine = data["machine"]
+    assert machine["cpu_count"] >= 1 and machine["python"] and machine["numpy"]
+    # the write was atomic: no temporary file left beside the result
+    assert [p.name for p in path.parent.iterdir()] == [path.name]
+
+
+def test_targets_and_verdicts_follow_the_figures(smoke):
+    _, _, d = smoke
+    assert set(d["targets"]) == set(d["met"]) == {t.name for t in bench.TARGETS}
+    measured = {
+        "single_env_vs_cartpole": d["single_env_steps_per_s"] / d["cartpole_steps_per_s"],
+        "batch_4096_steps_per_s": d["batch_env_steps_per_s"]["4096"],
+        "batch_4096_vs_cartpole_vec": d["batch_env_steps_per_s"]["4096"]
+        / d["cartpole_vec_steps_per_s"]["4096"],
+        "motor_4096_steps_per_s": d["motor_batch_env_steps_per_s"],
+        "reset_ms_median": d["reset_ms_median"],
+        "ppo_vs_cartpole_ppo": d["ppo_steps_per_s"] / d["cartpole_ppo_steps_per_s"],
+        "batch_rss_mb": d["batch_rss_mb"],
+    }
+    thresholds = {
+        "single_env_vs_cartpole": 0.5,
+        "batch_4096_steps_per_s": 2e6,
+        "batch_4096_vs_cartpole_vec": 15.0,
+        "motor_4096_steps_per_s": 2e5,
+        "reset_ms_median": 5.0,
+        "ppo_vs_cartpole_ppo": 0.8,
+        "batch_rss_mb": 500.0,
+    }
+    for name, value in measured.items():
+        t = d["targets"][name]
+        assert t["threshold"] == thresholds[name]
+        assert t["measured"] == pytest.approx(value)
+        at_most = name in ("reset_ms_median", "batch_rss_mb")
+        assert d["met"][name] is (value <= t["threshold"] if at_most else value >= t["threshold"])
+
+
+def test_table_shows_each_verdict(smoke):
+    _, results, _ = smoke
+    text = bench.table(results)
+    for t in bench.TARGETS:
+        assert ("PASS  " if results["met"][t.name] else "MISS  ") + t.text in text
+    assert "batch env N=4096 env-steps/s" in text and "CartPole sync-vector N=4096" in text
+
+
+def test_write_json_replaces_atomically_and_keeps_old_file_on_error(tmp_path):
+    path = tmp_path / "out.json"
+    bench.write_json(path, {"a": 1.0})
+    bench.write_json(path, {"a": 2.0})
+    assert json.loads(path.read_text()) == {"a": 2.0}
+    with pytest.raises(ValueError):
+        bench.write_json(path, {"a": float("nan")})
+    assert json.loads(path.read_text()) == {"a": 2.0}
+    assert [p.name for p in tmp_path.iterdir()] == ["out.json"]
+
+
+def test_check_step_flags_nan_inf_and_out_of_space():
+    obs = np.zeros((3, 4), dtype=np.float32)
+    reward = np.zeros(3)
+    assert soak.check_step(obs, reward, {}, 10.0) is None
+    bad = obs.copy()
+    bad[1, 2] = np.nan
+    assert "observation" in soak.check_step(bad, reward, {}, 10.0)
+    assert "outside" in soak.check_step(obs + 11.0, reward, {}, 10.0)
+    assert "reward" in soak.check_step(obs, np.array([0.0, np.inf, 0.0]), {}, 10.0)
+    final = np.empty(3, dtype=object)
+    final[0] = np.full(4, -np.inf, dtype=np.float32)
+    info = {"final_obs": final, "_final_obs": np.array([True, False, False])}
+    assert "final" in soak.check_step(obs, reward, info, 10.0)
+
+
+def test_memory_growth_is_relative_to_the_baseline():
+    assert soak.memory_growth(100.0, [100.0, 99.0, 104.0]) == pytest.approx(0.04)
+    assert soak.memory_growth(100.0, []) == 0.0
+    report = soak.SoakReport([], 100.0, [101.0, 106.0])
+    assert not report.ok and "grew by 6.0 %" in report.failures[0]
+    with pytest.raises(ValueError, match="baseline"):
+        soak.memory_growth(0.0, [1.0])
+
+
+def test_soak_cases_cover_every_plant_and_action():
+    from robotino_gym.envs.config import ACTIONS, PLANTS
+
+    pairs = {(c.kwargs.get("plant"), c.kwargs.get("action")) for c in soak.CASES}
+    valid = {(p, a) for p in PLANTS for a in ACTIONS if a != "voltage" or p == "motor"}
+    assert valid <= pairs
+    residual = {c.env_id for c in soak.CASES if c.kwargs.get("action") == "residual"}
+    assert residual == set(robotino_gym.ENV_IDS)
+
+
+def test_mini_soak_is_finite_and_flat():
+    args = soak.Args(steps=20_000, num_envs=64, task_pool=8, warmup=5)
+    report = soak.run(args)
+    assert report.ok, soak.summary(report)
+    assert report.env_steps >= args.steps
+    assert all(c.batch_steps > 0 and not c.failure for c in report.cases)
+    assert sum(c.episodes for c in report.cases) > 0
+    assert len(report.rss_samples_mb) == soak.ROUNDS
+
+
+@pytest.mark.slow
+def test_full_soak():
+    done = subprocess.run(
+        [sys.executable, "-m", "benchmarks.soak"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=1800,
+        check=False,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "PASS" in done.stdout

@@ -84,7 +84,7 @@ def test_vector_modes(env_id):
         obs, _ = envs.reset(seed=3)
         assert obs.shape == (2, *envs.single_observation_space.shape)
         for _ in range(5):
-            obs, rew, term, trunc, _ = envs.step(envs.action_space.sample())
+            obs, rew, _term, _trunc, _ = envs.step(envs.action_space.sample())
             assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew))
         envs.close()
 
@@ -280,11 +280,11 @@ def test_cascade_drives_example_tracks_to_success(track):
 def test_residual_zero_action_equals_cascade():
     a = make(IDS[0], tasks="examples", action="residual")
     b = make(IDS[0], tasks="examples", action="twist")
-    oa, _ = a.reset(seed=4, options={"track": 1})
+    a.reset(seed=4, options={"track": 1})
     ob, _ = b.reset(seed=4, options={"track": 1})
     for _ in range(200):
-        oa, ra, ta, ua, ia = a.step(np.zeros(3, dtype=np.float32))
-        ob, rb, tb, ub, ib = b.step(cascade_from_observation(ob, b))
+        _oa, _ra, ta, ua, ia = a.step(np.zeros(3, dtype=np.float32))
+        ob, _rb, _tb, _ub, ib = b.step(cascade_from_observation(ob, b))
         np.testing.assert_allclose(ia["pose"], ib["pose"], atol=1e-5)
         if ta or ua:
             break

@@ -17,7 +17,7 @@ def test_make_vec_uses_native_batch_env():
     envs = gym.make_vec(IDS[0], num_envs=4)
     assert isinstance(envs.unwrapped, SplineTrackingVectorEnv)
     assert envs.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
-    obs, info = envs.reset(seed=0)
+    obs, _info = envs.reset(seed=0)
     assert obs.shape == (4, *envs.single_observation_space.shape)
     assert envs.observation_space.contains(obs)
 
@@ -87,7 +87,7 @@ def test_task_pool_large_batch():
     obs, _ = envs.reset(seed=0)
     rng = np.random.default_rng(1)
     for _ in range(200):
-        obs, rew, term, trunc, _ = envs.step(rng.uniform(-1, 1, (64, 3)).astype(np.float32))
+        obs, rew, _term, _trunc, _ = envs.step(rng.uniform(-1, 1, (64, 3)).astype(np.float32))
         assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew))
     assert len(set(envs.unwrapped.core.rows.tolist())) > 1
 
@@ -105,7 +105,7 @@ def test_sb3_adapter_trains_and_reports_terminal_observation():
     seen_terminal = False
     for _ in range(200):
         venv.step_async(np.ones((4, 3), dtype=np.float32))
-        obs, rew, done, infos = venv.step_wait()
+        obs, _rew, done, infos = venv.step_wait()
         for i in np.flatnonzero(done):
             assert "terminal_observation" in infos[i] and "TimeLimit.truncated" in infos[i]
             seen_terminal = True

@@ -21,8 +21,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from robotino_gym.control.cascade import CascadeGains, body_frame_errors, cascade_twist_body
-from robotino_gym.control.cascade import limit_twist
+from robotino_gym.control.cascade import (
+    CascadeGains,
+    body_frame_errors,
+    cascade_twist_body,
+    limit_twist,
+)
 from robotino_gym.envs import core
 from robotino_gym.envs.config import (
     DEFAULT_REWARD_WEIGHTS,
@@ -225,7 +229,7 @@ class BatchCore:
             duration = self.tables.duration[self.rows[i]]
             self.time_limit[i] = cfg.time_limit_factor * duration + cfg.settle_time
             if self.localisation is not None:
-                fixes = int(math.ceil(self.time_limit[i] * self.localisation.rate)) + 2
+                fixes = math.ceil(self.time_limit[i] * self.localisation.rate) + 2
                 if fixes > self.fix_noise.shape[1]:
                     grown = np.zeros((self.n, fixes, 3))
                     grown[:, : self.fix_noise.shape[1]] = self.fix_noise
@@ -368,8 +372,10 @@ class BatchCore:
         if cfg.action == "voltage":
             return a * float(self.params.supply_voltage), 1.0
         rate = 1.0 + cfg.time_warp * a[:, 3] if self.action_dim == 4 else 1.0
-        velocity = self.ref_velocity * np.asarray(rate)[..., None] if self.action_dim == 4 else (
-            self.ref_velocity
+        velocity = (
+            self.ref_velocity * np.asarray(rate)[..., None]
+            if self.action_dim == 4
+            else (self.ref_velocity)
         )
         error, ff = body_frame_errors(self.measured_pose, self.ref_pose, velocity)
         base = cascade_twist_body(error, ff, self.gains)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from robotino_gym.model.kinematics import world_to_body, wrap_angle
+from robotino_gym.model.kinematics import wrap_angle
 
 #: Absolute bound of every observation component (they are normalised to roughly [-1, 1]; the
 #: bound leaves room for large errors before the clip).

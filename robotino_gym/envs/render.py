@@ -49,7 +49,7 @@ def draw_field(ax: Any, field: Any) -> None:
         front = np.asarray(obstacle.center) + 0.12 * np.array(
             [np.cos(obstacle.facing), np.sin(obstacle.facing)]
         )
-        ax.plot(*zip(obstacle.center, front), color="#d08000", lw=1.0, zorder=2)
+        ax.plot(*zip(obstacle.center, front, strict=False), color="#d08000", lw=1.0, zorder=2)
         ax.text(
             *obstacle.center,
             obstacle.name,

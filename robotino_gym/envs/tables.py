@@ -250,6 +250,7 @@ class EpisodeTables:
             hit[near] = d < radius
         return hit
 
+
 def _power_form(path: NDArray, h: float, intervals: int) -> NDArray:
     """Power-basis coefficients ``(intervals, 4, 3)`` of the Hermite cubics of one path row."""
     p0 = path[:-1][:intervals][..., [0, 1, 4]]

@@ -1,0 +1,137 @@
+"""train.compare on a tiny run: grouping by seed, statistics, JSON, Markdown and pictures."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from robotino_gym.metrics import METRIC_UNITS, cvar
+from train import compare
+from train import train as tt
+
+SHORT_TRACK = {
+    "tracks": [
+        {
+            "name": "short_bend",
+            "waypoints": [[0.6, 1.12], [1.2, 1.05], [1.8, 1.2]],
+            "v_max": 0.5,
+            "a_max": 0.35,
+        }
+    ]
+}
+ENV_ID = "robotino_gym/SplineTracking-v0"
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[Path], Path]:
+    """A tiny PPO run and a copy of it posing as the same configuration's seed 1."""
+    root = tmp_path_factory.mktemp("compare")
+    track = root / "short.json"
+    track.write_text(json.dumps(SHORT_TRACK))
+    config = root / "ppo.yml"
+    entry = {
+        "n_envs": 2,
+        "n_timesteps": 1000,
+        "policy": "MlpPolicy",
+        "normalize": True,
+        "env_kwargs": {"action": "residual"},
+        "n_steps": 250,
+        "batch_size": 100,
+        "n_epochs": 2,
+        "policy_kwargs": "dict(net_arch=[16, 16], log_std_init=-2.0)",
+    }
+    config.write_text(yaml.safe_dump({ENV_ID: entry}))
+    run = tt.train(
+        tt.Args(
+            algo="ppo",
+            config=str(config),
+            run_dir=str(root / "runs"),
+            eval_freq=1000,
+            eval_tasks=str(track),
+            checkpoint_freq=0,
+            progress_bar="off",
+        )
+    )
+    twin = run.with_name(run.name.replace("__ppo__0__", "__ppo__1__"))
+    shutil.copytree(run, twin)
+    cfg = yaml.safe_load((twin / tt.CONFIG_FILE).read_text())
+    cfg["seed"] = cfg["args"]["seed"] = 1
+    (twin / tt.CONFIG_FILE).write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return [run, twin], track
+
+
+def test_runs_differing_only_in_seed_form_one_group(runs: tuple[list[Path], Path]) -> None:
+    folders, _ = runs
+    baselines, agents = compare.group_runs(folders, None, "best")
+    assert [a.label for a in agents] == ["ppo residual"]
+    assert agents[0].seeds == (0, 1) and len(agents[0].runs) == 2
+    assert [b.label for b in baselines] == ["baseline"]
+    assert baselines[0].env_kwargs == {}  # the run's settings without the action ones
+    _, trained = compare.group_runs(folders, "realistic", "best")
+    assert trained[0].label == "ppo residual (trained: none)"
+    assert trained[0].env_kwargs == {"action": "residual", "disturbances": "realistic"}
+
+
+def test_comparison_outputs(runs: tuple[list[Path], Path], tmp_path: Path) -> None:
+    folders, track = runs
+    out = tmp_path / "cmp"
+    argv = ["--runs", *map(str, folders), "--tracks", str(track), "--episodes", "2"]
+    argv += ["--seeds", "0", "1", "--disturbances", "none", "realistic", "--out", str(out)]
+    result = compare.main(argv)
+
+    saved = json.loads((out / "comparison.json").read_text())
+    assert saved == json.loads(json.dumps(result))
+    assert set(saved) == {"settings", "conditions"}
+    assert [c["disturbances"] for c in saved["conditions"]] == ["none", "realistic"]
+    episodes = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
+    for cond in saved["conditions"]:
+        assert cond["env_id"] == ENV_ID
+        base, agent = cond["policies"]
+        assert (base["label"], base["kind"], agent["kind"]) == ("baseline", "baseline", "agent")
+        trained = "" if cond["disturbances"] == "none" else " (trained: none)"
+        assert agent["label"] == "ppo residual" + trained
+        # 1 track x 2 seeds x 2 episodes, per training run
+        assert base["stats"]["episodes"] == 4 and agent["stats"]["episodes"] == 8
+        assert agent["training_seeds"] == [0, 1] and len(agent["stats"]["runs"]) == 2
+        for p in (base, agent):
+            st = p["stats"]
+            assert set(METRIC_UNITS) <= set(st["metrics"])
+            assert {"mean", "std", "n"} == set(st["metrics"]["rms_path_error_mm"])
+            name = f"SplineTracking-v0__{cond['disturbances']}"
+            mine = [e for e in episodes if e["condition"] == name and e["policy"] == p["label"]]
+            assert len(mine) == st["episodes"]
+            maxima = [e["max_path_error_mm"] for e in mine]
+            assert st["metrics"]["max_path_error_mm"]["mean"] == pytest.approx(np.mean(maxima))
+            assert st["cvar10_max_path_error_mm"] == pytest.approx(cvar(maxima, 0.1))
+            assert st["cvar10_max_path_error_mm"] == pytest.approx(max(maxima))  # 10 % of <10
+            assert st["success_rate"] == np.mean([e["success"] for e in mine])
+        # the twin is the same model: the spread over training seeds is zero
+        assert agent["stats"]["over_seeds"]["rms_path_error_mm"]["std"] == pytest.approx(0.0)
+        change = agent["vs_baseline"]["rms_path_error_mm_change_pct"]
+        a, b = (p["stats"]["metrics"]["rms_path_error_mm"]["mean"] for p in (agent, base))
+        assert change == pytest.approx(100 * (a - b) / b)
+        for name in cond["plots"]:
+            assert Path(name).is_file() and Path(name).stat().st_size > 0
+
+    # without disturbances the episodes are deterministic: the comparison's baseline (twist
+    # commands from the observation) equals the training's (the env's own cascade, residual 0)
+    trained_baseline = json.loads((folders[0] / tt.BASELINE_FILE).read_text())
+    none_base = saved["conditions"][0]["policies"][0]["stats"]["metrics"]
+    for key in ("rms_path_error_mm", "max_path_error_mm", "transport_time_s"):
+        assert none_base[key]["mean"] == pytest.approx(trained_baseline[key], rel=1e-4)
+        assert none_base[key]["std"] == pytest.approx(0.0, abs=1e-9)
+
+    md = (out / "comparison.md").read_text()
+    assert "## SplineTracking-v0, disturbances: none" in md
+    assert "## SplineTracking-v0, disturbances: realistic" in md
+    assert "| metric | baseline | ppo residual |" in md
+    for row in ("| success rate |", "| CVaR10 max path error [mm] |", "| track | baseline |"):
+        assert row in md
+    assert "| rms_path_error_mm [mm] |" in md and "Over training seeds" in md
+    rms_row = next(line for line in md.splitlines() if line.startswith("| rms_path_error_mm [mm]"))
+    assert rms_row.count("±") == 2

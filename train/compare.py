@@ -1,0 +1,504 @@
+"""Compare trained agents with the classical baseline on the same episodes.
+
+    python -m train.compare --runs runs/SplineTracking-v0__ppo__* --tracks examples thesis \
+        --episodes 3 --seeds 0 1 --disturbances realistic --out comparison
+
+Every policy (the baseline, and the best model of each run with its VecNormalize statistics)
+drives the same tracks with the same seeds and disturbances, in the env settings the run was
+trained with (``config.yml``; ``--disturbances`` replaces the preset); the baseline is run in each
+distinct setting of the agents. Runs that differ only in their training seed form one group.
+
+Per group: mean +- std over all episodes (training seeds x evaluation seeds x episodes x tracks)
+of every metric of ``baselines.evaluate``, the success rate, the CVaR of the maximum path
+deviation over the worst 10 % of episodes, the change against the baseline, per-track means,
+and (groups of several runs) mean +- std over training seeds of the per-run means.
+
+Writes ``OUT/comparison.json``, ``OUT/comparison.md``, ``OUT/episodes.jsonl`` and, unless
+``--no-plots``, bar charts ``OUT/bars_*.png`` and driven-path overlays ``OUT/paths_*.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines import report
+from baselines.evaluate import ESTIMATE_METRICS, run_episodes, summarise
+from robotino_gym._optional import require
+from robotino_gym.field import example_tracks, load_tracks, thesis_tracks
+from robotino_gym.metrics import METRIC_UNITS, cvar
+from train.train import (
+    BEST_MODEL,
+    FINAL_MODEL,
+    RunConfig,
+    _write_json,
+    _write_text,
+    build_parser,
+    git_info,
+    short_env_id,
+)
+
+#: Metrics reported per policy: the env's episode metrics and the evaluation script's
+#: pose-estimate metrics.
+METRICS = (*METRIC_UNITS, *ESTIMATE_METRICS)
+UNITS = {
+    **METRIC_UNITS,
+    "mse_path_est_mm2": "mm^2",
+    "max_path_error_est_mm": "mm",
+    "goal_error_est_mm": "mm",
+}
+#: Fraction of worst episodes in the CVaR of the maximum path deviation.
+CVAR_ALPHA = 0.1
+#: Evaluation seed ``s`` resets episode ``i`` of a track with ``s * SEED_STRIDE + i``.
+SEED_STRIDE = 10_000
+#: Metrics of the per-track table, the bar charts and the change against the baseline.
+KEY_METRICS = ("rms_path_error_mm", "max_path_error_mm", "transport_time_s")
+#: Env settings that only concern the action (the baseline is run once per other setting).
+ACTION_KEYS = ("action", "residual_scale", "time_warp")
+
+
+@dataclass
+class Args:
+    """Command-line arguments of ``python -m train.compare`` (the docstrings are the help)."""
+
+    runs: list[str] = field(default_factory=list, metadata={"required": True})
+    """Run folders of train.train; runs that differ only in their seed form one group."""
+    tracks: list[str] = field(default_factory=lambda: ["examples", "thesis"])
+    """Track sources: examples and thesis (held out from training), llsf (random planned tasks,
+    the training distribution) or track files."""
+    episodes: int = 3
+    """Episodes per track and evaluation seed."""
+    seeds: list[int] = field(default_factory=lambda: [0])
+    """Evaluation seeds; seed s resets episode i of a track with s * 10000 + i."""
+    disturbances: list[str] | None = None
+    """Disturbance presets to compare under (none, realistic); default: each run's own."""
+    model: str = field(default="best", metadata={"choices": ("best", "final")})
+    """Which model of each run: the best on the held-out tracks during training, or the final."""
+    out: str = "comparison"
+    """Output folder."""
+    plots: bool = True
+    """Draw bar charts and driven-path overlays (matplotlib)."""
+    progress: bool = False
+    """Progress bars over episodes (stderr)."""
+
+
+def parse_args(argv: Sequence[str] | None = None) -> Args:
+    return Args(**vars(build_parser(Args).parse_args(argv)))
+
+
+# ---------------------------------------------------------------------------- policies
+@dataclass(frozen=True)
+class Policy:
+    """One row of the comparison: the baseline, or a group of runs (one model per run)."""
+
+    label: str
+    kind: str  # "baseline" or "agent"
+    env_id: str
+    env_kwargs: dict[str, Any]
+    algo: str | None = None
+    runs: tuple[str, ...] = ()
+    seeds: tuple[int, ...] = ()
+
+    def specs(self, model: str) -> list[tuple[str, str]]:
+        """``(policy spec for run_episodes, run name)`` per run (the baseline: one)."""
+        if self.kind == "baseline":
+            return [("baseline", "baseline")]
+        name = BEST_MODEL if model == "best" else FINAL_MODEL
+        return [(str(Path(run) / name), Path(run).name) for run in self.runs]
+
+
+def _canonical(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, default=str)
+
+
+def _eval_kwargs(cfg: RunConfig, disturbances: str | None) -> dict[str, Any]:
+    kwargs = {k: v for k, v in cfg.env_kwargs.items() if k != "tasks"}
+    if disturbances is not None:
+        kwargs["disturbances"] = disturbances
+    return kwargs
+
+
+def group_runs(
+    runs: Sequence[str | Path], disturbances: str | None, model: str
+) -> tuple[list[Policy], list[Policy]]:
+    """``(baselines, agent groups)`` for one evaluation condition.
+
+    Runs with equal algorithm, env, env settings, hyperparameters and budget form a group;
+    one baseline is made per distinct env setting of the groups (action settings aside).
+    """
+    groups: dict[str, list[tuple[Path, RunConfig]]] = {}
+    for run in runs:
+        path = Path(run)
+        cfg = RunConfig.load(path)
+        name = BEST_MODEL if model == "best" else FINAL_MODEL
+        if not (path / name).is_file():
+            raise ValueError(f"run {str(path)!r} has no {name} (is it still training?)")
+        key = _canonical(
+            [cfg.algo, cfg.env_id, cfg.env_kwargs, cfg.hyperparams, cfg.total_timesteps]
+        )
+        groups.setdefault(key, []).append((path, cfg))
+    agents: list[Policy] = []
+    for members in groups.values():
+        cfg = members[0][1]
+        kwargs = _eval_kwargs(cfg, disturbances)
+        label = f"{cfg.algo} {cfg.env_kwargs.get('action', 'twist')}"
+        trained = cfg.env_kwargs.get("disturbances", "none")
+        if disturbances is not None and trained != disturbances:
+            label += f" (trained: {trained})"
+        agents.append(
+            Policy(
+                label=label,
+                kind="agent",
+                env_id=cfg.env_id,
+                env_kwargs=kwargs,
+                algo=cfg.algo,
+                runs=tuple(str(p) for p, _ in members),
+                seeds=tuple(c.seed for _, c in members),
+            )
+        )
+    _unique_labels(agents)
+    baselines: dict[str, Policy] = {}
+    for agent in agents:
+        settings = {k: v for k, v in agent.env_kwargs.items() if k not in ACTION_KEYS}
+        key = _canonical([agent.env_id, settings])
+        if key not in baselines:
+            baselines[key] = Policy(
+                label="baseline", kind="baseline", env_id=agent.env_id, env_kwargs=settings
+            )
+    base = list(baselines.values())
+    if len(base) > 1:
+        base = [dataclasses.replace(b, label=f"baseline #{i + 1}") for i, b in enumerate(base)]
+    return base, agents
+
+
+def _unique_labels(policies: list[Policy]) -> list[Policy]:
+    seen: dict[str, int] = {}
+    for i, p in enumerate(policies):
+        n = seen.get(p.label, 0) + 1
+        seen[p.label] = n
+        if n > 1:
+            policies[i] = dataclasses.replace(p, label=f"{p.label} #{n}")
+    return policies
+
+
+def matching_baseline(agent: Policy, baselines: Sequence[Policy]) -> Policy:
+    settings = {k: v for k, v in agent.env_kwargs.items() if k not in ACTION_KEYS}
+    return next(b for b in baselines if b.env_id == agent.env_id and b.env_kwargs == settings)
+
+
+# ---------------------------------------------------------------------------- episodes
+def track_source(spec: str) -> tuple[Any, list[str]]:
+    """``(tasks, track names)`` of a ``--tracks`` value (``llsf``: ``[None]``, random tasks)."""
+    if spec == "examples":
+        return "examples", [t.name for t in example_tracks()]
+    if spec == "thesis":
+        return "thesis", [t.name for t in thesis_tracks()]
+    if spec == "llsf":
+        return "llsf", [None]
+    path = Path(spec)
+    if not path.is_file():
+        raise ValueError(f"tracks must be examples, thesis, llsf or a track file, got {spec!r}")
+    return str(path.resolve()), [t.name for t in load_tracks(path)]
+
+
+def run_policy(
+    policy: Policy,
+    tracks: Sequence[str],
+    episodes: int,
+    seeds: Sequence[int],
+    model: str,
+    traces: bool,
+    progress: bool,
+) -> list[dict[str, Any]]:
+    """Records of every run of ``policy`` on every track and seed (traces: first seed only)."""
+    records = []
+    for spec, run_name in policy.specs(model):
+        for source in tracks:
+            tasks, names = track_source(source)
+            for k, seed in enumerate(seeds):
+                rs = run_episodes(
+                    spec,
+                    policy.env_id,
+                    {**policy.env_kwargs, "tasks": tasks},
+                    names,
+                    episodes,
+                    seed * SEED_STRIDE,
+                    progress=progress,
+                    label=policy.label,
+                    algo=policy.algo,
+                    record_path=traces and k == 0,
+                )
+                records += [{**r, "run": run_name, "eval_seed": seed} for r in rs]
+    return records
+
+
+# ---------------------------------------------------------------------------- statistics
+def _mean_std(values: Sequence[float | None]) -> dict[str, float | int | None]:
+    v = np.array([float(x) for x in values if x is not None])
+    if v.size == 0:
+        return {"mean": None, "std": None, "n": 0}
+    return {"mean": float(v.mean()), "std": float(v.std()), "n": int(v.size)}
+
+
+def statistics(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Pooled, per-run and per-track statistics of one policy's records."""
+    by_run: dict[str, list[Mapping[str, Any]]] = {}
+    by_track: dict[str, list[Mapping[str, Any]]] = {}
+    for r in records:
+        by_run.setdefault(r["run"], []).append(r)
+        by_track.setdefault(r["track"], []).append(r)
+    pooled = {k: _mean_std([r.get(k) for r in records]) for k in METRICS}
+    run_means = {
+        run: {k: _mean_std([r.get(k) for r in rs])["mean"] for k in METRICS}
+        for run, rs in by_run.items()
+    }
+    return {
+        "episodes": len(records),
+        "runs": sorted(by_run),
+        "success_rate": float(np.mean([bool(r["success"]) for r in records])),
+        "cvar10_max_path_error_mm": cvar([r["max_path_error_mm"] for r in records], CVAR_ALPHA),
+        "metrics": pooled,
+        "over_seeds": {k: _mean_std([m[k] for m in run_means.values()]) for k in METRICS},
+        "per_run": run_means,
+        "tracks": {
+            name: {
+                "episodes": len(rs),
+                "success_rate": float(np.mean([bool(r["success"]) for r in rs])),
+                **{k: _mean_std([r.get(k) for r in rs]) for k in KEY_METRICS},
+            }
+            for name, rs in by_track.items()
+        },
+    }
+
+
+def versus(agent: Mapping[str, Any], baseline: Mapping[str, Any]) -> dict[str, float | None]:
+    """Relative change of the agent's means against the baseline's [%] (negative: lower)."""
+    out: dict[str, float | None] = {}
+    for key in KEY_METRICS:
+        a, b = agent["metrics"][key]["mean"], baseline["metrics"][key]["mean"]
+        out[f"{key}_change_pct"] = None if a is None or not b else 100.0 * (a - b) / b
+    a, b = agent["cvar10_max_path_error_mm"], baseline["cvar10_max_path_error_mm"]
+    out["cvar10_max_path_error_mm_change_pct"] = 100.0 * (a - b) / b if b else None
+    out["success_rate_diff"] = agent["success_rate"] - baseline["success_rate"]
+    return out
+
+
+# ---------------------------------------------------------------------------- output
+def _fmt(value: float | None, digits: int = 2) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _pm(stat: Mapping[str, Any], digits: int = 2) -> str:
+    if stat["mean"] is None:
+        return "-"
+    return f"{stat['mean']:.{digits}f} ± {stat['std']:.{digits}f}"
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
+    return lines + ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def markdown(result: Mapping[str, Any]) -> str:
+    """The comparison as Markdown: one section per condition."""
+    s = result["settings"]
+    lines = [
+        "# Comparison with the baseline",
+        "",
+        f"Tracks {', '.join(s['tracks'])}; {s['episodes']} episode(s) per track and seed; "
+        f"evaluation seeds {s['seeds']}; {s['model']} model of each run; git "
+        f"{(s['git']['commit'] or 'unknown')[:10]}{' (dirty)' if s['git']['dirty'] else ''}.",
+        "Cells: mean ± std over all episodes (training seeds x evaluation seeds x episodes x "
+        "tracks). CVaR10: mean of the worst 10 % of the episodes' maximum path deviation.",
+    ]
+    for cond in result["conditions"]:
+        policies = cond["policies"]
+        labels = [p["label"] for p in policies]
+        lines += ["", f"## {short_env_id(cond['env_id'])}, disturbances: {cond['disturbances']}"]
+        lines += [""]
+        rows = [
+            ["training runs", *(str(len(p["stats"]["runs"])) if p["kind"] == "agent" else "-"
+                                for p in policies)],
+            ["episodes", *(str(p["stats"]["episodes"]) for p in policies)],
+            ["success rate", *(_fmt(p["stats"]["success_rate"]) for p in policies)],
+            ["CVaR10 max path error [mm]",
+             *(_fmt(p["stats"]["cvar10_max_path_error_mm"]) for p in policies)],
+        ]  # fmt: skip
+        for key in METRICS:
+            unit = UNITS.get(key, "")
+            name = f"{key} [{unit}]" if unit else key
+            rows.append([name, *(_pm(p["stats"]["metrics"][key]) for p in policies)])
+        for key in (
+            *(f"{k}_change_pct" for k in KEY_METRICS),
+            "cvar10_max_path_error_mm_change_pct",
+        ):
+            rows.append(
+                [f"{key.removesuffix('_change_pct')} vs baseline [%]",
+                 *(_fmt(p["vs_baseline"].get(key), 1) if p.get("vs_baseline") else "-"
+                   for p in policies)]
+            )  # fmt: skip
+        lines += _md_table(["metric", *labels], rows)
+        tracks = list(dict.fromkeys(t for p in policies for t in p["stats"]["tracks"]))
+        lines += ["", "Per track: RMS path error [mm] / max path error [mm] / transport time [s] "
+                  "/ success rate (means).", ""]  # fmt: skip
+        track_rows = []
+        for t in tracks:
+            cells = []
+            for p in policies:
+                st = p["stats"]["tracks"].get(t)
+                cells.append(
+                    "-" if st is None else
+                    f"{_fmt(st['rms_path_error_mm']['mean'])} / "
+                    f"{_fmt(st['max_path_error_mm']['mean'])} / "
+                    f"{_fmt(st['transport_time_s']['mean'])} / {st['success_rate']:.2f}"
+                )  # fmt: skip
+            track_rows.append([t, *cells])
+        lines += _md_table(["track", *labels], track_rows)
+        multi = [p for p in policies if p["kind"] == "agent" and len(p["stats"]["runs"]) > 1]
+        if multi:
+            lines += ["", "Over training seeds: mean ± std of the per-run means.", ""]
+            rows = [
+                [k, *(_pm(p["stats"]["over_seeds"][k]) for p in multi)]
+                for k in (*KEY_METRICS, "success")
+            ]
+            lines += _md_table(["metric", *(p["label"] for p in multi)], rows)
+    return "\n".join(lines) + "\n"
+
+
+def _safe(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in text)
+
+
+def _pyplot() -> Any:
+    matplotlib = require("matplotlib")
+    matplotlib.use("Agg")
+    return require("matplotlib.pyplot")
+
+
+def plot_bars(cond: Mapping[str, Any], path: Path) -> Path:
+    """One panel per key metric (and the CVaR), one bar per policy, error bar = std."""
+    plt = _pyplot()
+    policies = cond["policies"]
+    labels = [p["label"] for p in policies]
+    panels = [*KEY_METRICS, "cvar10_max_path_error_mm", "success_rate"]
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3.6), squeeze=False)
+    x = np.arange(len(labels))
+    for ax, key in zip(axes[0], panels, strict=True):
+        if key in KEY_METRICS:
+            means = [p["stats"]["metrics"][key]["mean"] or np.nan for p in policies]
+            stds = [p["stats"]["metrics"][key]["std"] or 0.0 for p in policies]
+        else:
+            means, stds = [p["stats"][key] for p in policies], [0.0] * len(policies)
+        ax.bar(x, means, yerr=stds, capsize=3, color=[f"C{i}" for i in range(len(labels))])
+        ax.set_xticks(x, labels, rotation=25, ha="right", fontsize=7)
+        unit = UNITS.get(key, "mm" if key.startswith("cvar") else "")
+        ax.set_title(f"{key} [{unit}]" if unit else key, fontsize=8)
+        ax.grid(True, axis="y", alpha=0.3)
+    fig.suptitle(f"{short_env_id(cond['env_id'])}, disturbances: {cond['disturbances']}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_paths(
+    cond_name: str, records: Mapping[str, Sequence[Mapping[str, Any]]], out: Path
+) -> list[Path]:
+    """Driven paths of every policy over the reference, one picture per track."""
+    written = []
+    tracks = list(dict.fromkeys(r["track"] for rs in records.values() for r in rs))
+    for track in tracks:
+        per_policy = {
+            label: [r for r in rs if r["track"] == track and r.get("trace")]
+            for label, rs in records.items()
+        }
+        png = report.plot_track(track, per_policy, out / f"paths_{cond_name}_{_safe(track)}.png")
+        if png is not None:
+            written.append(png)
+    return written
+
+
+# ---------------------------------------------------------------------------- main
+def compare(args: Args) -> dict[str, Any]:
+    """Run the comparison of ``args``; writes the output files and returns the JSON data."""
+    if not args.runs:
+        raise ValueError("runs must name at least one run folder")
+    if args.episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {args.episodes}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    episodes_file = out / "episodes.jsonl"
+    episodes_file.write_text("")
+    conditions = []
+    for disturbances in args.disturbances or [None]:
+        baselines, agents = group_runs(args.runs, disturbances, args.model)
+        by_env: dict[str, list[Policy]] = {}
+        for p in (*baselines, *agents):
+            by_env.setdefault(p.env_id, []).append(p)
+        for env_id, policies in by_env.items():
+            setting = disturbances or "+".join(
+                sorted({p.env_kwargs.get("disturbances", "none") for p in policies})
+            )
+            cond_name = f"{short_env_id(env_id)}__{setting}"
+            records: dict[str, list[dict[str, Any]]] = {}
+            entries = []
+            for p in policies:
+                rs = run_policy(
+                    p, args.tracks, args.episodes, args.seeds, args.model, args.plots, args.progress
+                )
+                records[p.label] = rs
+                with episodes_file.open("a") as f:
+                    for r in rs:
+                        line = {k: v for k, v in r.items() if k != "trace"}
+                        f.write(json.dumps({"condition": cond_name, **line}) + "\n")
+                entries.append(
+                    {
+                        "label": p.label,
+                        "kind": p.kind,
+                        "algo": p.algo,
+                        "env_kwargs": p.env_kwargs,
+                        "runs": list(p.runs),
+                        "training_seeds": list(p.seeds),
+                        "stats": statistics(rs),
+                    }
+                )
+            for p, entry in zip(policies, entries, strict=True):
+                if p.kind == "agent":
+                    base = matching_baseline(p, baselines)
+                    base_entry = next(e for e in entries if e["label"] == base.label)
+                    entry["baseline"] = base.label
+                    entry["vs_baseline"] = versus(entry["stats"], base_entry["stats"])
+            cond = {"env_id": env_id, "disturbances": setting, "policies": entries}
+            conditions.append(cond)
+            if args.plots:
+                cond["plots"] = [str(plot_bars(cond, out / f"bars_{cond_name}.png"))]
+                cond["plots"] += [str(p) for p in plot_paths(cond_name, records, out)]
+                summaries = {label: summarise(rs) for label, rs in records.items()}
+                cond["plots"].append(
+                    str(report.plot_comparison(summaries, out / f"tracks_{cond_name}.png"))
+                )
+    result = {
+        "settings": {**dataclasses.asdict(args), "git": git_info()},
+        "conditions": conditions,
+    }
+    _write_json(out / "comparison.json", result)
+    _write_text(out / "comparison.md", markdown(result))
+    return result
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    args = parse_args(argv)
+    result = compare(args)
+    print(markdown(result))
+    print(f"wrote {Path(args.out) / 'comparison.json'} and {Path(args.out) / 'comparison.md'}")
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,51 @@
+# PPO hyperparameters for robotino_gym, in rl-baselines3-zoo's layout (one key per env id), so
+# `python -m rl_zoo3.train --algo ppo --env robotino_gym/SplineTracking-v0 --gym-packages
+# robotino_gym -conf train/configs/ppo.yml` reads them too (rl_zoo3 >= 2.7 for `env_kwargs` here;
+# older versions: drop the key and pass `--env-kwargs action:"'residual'"`).
+#
+# Starting point: the residual set-up (the agent adds a bounded correction to the cascade
+# controller, so the zero action is the classical baseline). Plain twist control is the other:
+#   python -m train.train --algo ppo --env SplineTracking-v0 --env-kwargs '{"action": "twist"}'
+#
+# Budget: chosen for a 2-core CPU. With train.train's default native batch env, 8 robots cost
+# little more than one: about 3000 steps/s including the PPO updates (DummyVecEnv with 2 workers:
+# about 500), so 2e6 steps take about 12 minutes. The action head starts near zero (orthogonal
+# init, gain 0.01) and log_std_init=-2 keeps exploration small, so early residual episodes are
+# close to the baseline.
+robotino_gym/SplineTracking-v0:
+  n_envs: 8
+  n_timesteps: !!float 2e6
+  policy: MlpPolicy
+  normalize: "dict(norm_obs=True, norm_reward=True)"
+  env_kwargs:
+    action: residual
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: lin_3e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(log_std_init=-2.0, net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"
+
+robotino_gym/PathFollowing-v0:
+  n_envs: 8
+  n_timesteps: !!float 2e6
+  policy: MlpPolicy
+  normalize: "dict(norm_obs=True, norm_reward=True)"
+  env_kwargs:
+    action: residual
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: lin_3e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(log_std_init=-2.0, net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"

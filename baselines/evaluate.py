@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import hashlib
 import itertools
 import json
@@ -54,7 +53,6 @@ from robotino_gym._optional import require
 from robotino_gym.envs.config import DISTURBANCE_ITEMS, NONE, PLANTS, REALISTIC
 from robotino_gym.field import example_tracks, load_tracks, thesis_tracks
 from robotino_gym.metrics import METRIC_UNITS
-from robotino_gym.trajectory import SplinePath
 
 log = logging.getLogger("baselines.evaluate")
 
@@ -73,7 +71,13 @@ SEARCH_WINDOW = 0.3
 #: Metrics measured on the robot's own pose estimate (odometry and localisation), the only
 #: measurement the thesis had on the robot (6.3: the deviation "cannot be recorded during the run
 #: with the available measuring equipment"); equal to the true ones without disturbances.
-ESTIMATE_METRICS = ("mse_path_est_mm2", "max_path_error_est_mm", "goal_error_est_mm")
+ESTIMATE_METRICS = (
+    "mse_path_est_mm2",
+    "max_path_error_est_mm",
+    "goal_error_est_mm",
+    "mse_tracking_est_mm2",
+    "max_tracking_error_est_mm",
+)
 
 
 # ============================================================================ arguments
@@ -433,11 +437,14 @@ def _sample(info: Mapping[str, Any]) -> tuple[float, ...]:
 def _estimate_metrics(
     geometry: tuple[Any, Any] | None, samples: Sequence[tuple[float, ...]]
 ) -> dict[str, float | None]:
-    """Path and goal deviation of the pose *estimate* (:data:`ESTIMATE_METRICS`).
+    """Path, tracking and goal deviation of the pose *estimate* (:data:`ESTIMATE_METRICS`).
 
     Measured like the env's true metrics: distance to the nearest point of the reference path,
     searched within :data:`SEARCH_WINDOW` of the true pose's arc length, over the steps after
-    reset; the goal deviation at the episode's end. ``None`` without the episode's path.
+    reset; the goal deviation at the episode's end. The tracking error of the estimate is its
+    distance to the time-indexed reference point: the thesis' "Bahnfehler", found "by comparing
+    the current with the desired pose" (section 4.2.2) with the robot's own odometry, the only
+    pose it had during a run (section 6.3). ``None`` without the episode's path.
     """
     if geometry is None:
         return dict.fromkeys(ESTIMATE_METRICS)
@@ -445,10 +452,13 @@ def _estimate_metrics(
     path = geometry[1]
     d, _ = path.deviation(a[:, 4:6], a[:, 9], SEARCH_WINDOW)
     goal = np.asarray(path.position(path.length), dtype=float)
+    e = np.hypot(a[:, 4] - a[:, 6], a[:, 5] - a[:, 7])
     return {
         "mse_path_est_mm2": float(np.mean(np.square(d)) * 1e6),
         "max_path_error_est_mm": float(np.max(d) * 1e3),
         "goal_error_est_mm": float(np.hypot(*(a[-1, 4:6] - goal)) * 1e3),
+        "mse_tracking_est_mm2": float(np.mean(np.square(e)) * 1e6),
+        "max_tracking_error_est_mm": float(np.max(e) * 1e3),
     }
 
 
@@ -467,31 +477,11 @@ def _trace(
 
 
 def _episode_geometry(env: Any, task: str) -> tuple[Any, Any] | None:
-    """``(field, path)`` of the env's current episode, or ``None`` if it cannot be had.
-
-    Track sources: rebuilt from the public track list (the spline depends only on the waypoints
-    and ``reparam``). Random LLSF tasks (per-episode machine facings and planned waypoints) are
-    not published by the env; its render frame is read for them.
-    """
-    base = robotino_base(env)
-    tracks = getattr(base.tasks, "tracks", None)
-    if tracks:
-        for track in tracks:
-            if track.name == task:
-                return base.tasks.field, _spline(track.waypoints, base.config.reparam)
-    frame = getattr(base, "_render_frame", None)
-    try:
-        view = frame() if frame is not None else None
-    except Exception:  # an internal view that may change; the metrics are extras
-        view = None
-    if view is None or "field" not in view or "path" not in view:
+    """``(field, path)`` of the env's current episode (``env.unwrapped.episode``)."""
+    episode = getattr(robotino_base(env), "episode", None)
+    if episode is None:
         return None
-    return view["field"], view["path"]
-
-
-@functools.lru_cache(maxsize=64)
-def _spline(waypoints: tuple[tuple[float, float], ...], reparam: str) -> SplinePath:
-    return SplinePath(np.asarray(waypoints), reparam=reparam)
+    return episode.field, episode.path
 
 
 class _Progress:

@@ -64,6 +64,18 @@ THESIS_METRICS: dict[str, str] = {
     "max_path_error_mm": "max path deviation [mm]",
     "goal_error_mm": "goal deviation [mm]",
 }
+#: The simulated counterparts printed under each thesis metric: the thesis measured its
+#: "Bahnfehler" as the distance between the robot's own (odometry) pose and the desired pose of
+#: the time-indexed reference (sections 4.2.2, 6.3), so the first row is that; the second the
+#: true distance to the nearest point of the path, which the robot could not measure.
+THESIS_COUNTERPARTS: dict[str, tuple[tuple[str, str], ...]] = {
+    "mse_path_mm2": (("mse_tracking_est_mm2", "est. vs ref."), ("mse_path_mm2", "true path")),
+    "max_path_error_mm": (
+        ("max_tracking_error_est_mm", "est. vs ref."),
+        ("max_path_error_mm", "true path"),
+    ),
+    "goal_error_mm": (("goal_error_est_mm", "estimate"), ("goal_error_mm", "true")),
+}
 
 #: Columns of the summary table: (key, header, format).
 SUMMARY_COLUMNS: tuple[tuple[str, str, str], ...] = (
@@ -132,12 +144,13 @@ def format_thesis_tables(records: Sequence[Mapping[str, Any]], track_order: Sequ
         rows = []
         for key, label in THESIS_METRICS.items():
             fmt = "{:.2f}"
-            sim = [float(r[key]) for r in runs]
-            rows.append(
-                [f"{label} sim", *(_cell(v, fmt) for v in sim), *[""] * (n - len(sim)),
-                 _cell(float(np.mean(sim)) if sim else None, fmt),
-                 f"{min(sim):.2f}-{max(sim):.2f}" if sim else "-"]
-            )  # fmt: skip
+            for sim_key, what in THESIS_COUNTERPARTS[key]:
+                sim = [float(r[sim_key]) for r in runs if r.get(sim_key) is not None]
+                rows.append(
+                    [f"{label} sim, {what}", *(_cell(v, fmt) for v in sim), *[""] * (n - len(sim)),
+                     _cell(float(np.mean(sim)) if sim else None, fmt),
+                     f"{min(sim):.2f}-{max(sim):.2f}" if sim else "-"]
+                )  # fmt: skip
             if thesis:
                 ref = thesis[key]
                 lo, hi = THESIS_RANGES[number][key]

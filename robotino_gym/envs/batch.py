@@ -34,7 +34,7 @@ from robotino_gym.envs.config import (
     EnvConfig,
 )
 from robotino_gym.envs.tables import PATH_SPACING, EpisodeTables
-from robotino_gym.envs.tasks import TaskSource
+from robotino_gym.envs.tasks import Episode, TaskSource
 from robotino_gym.metrics import MetricsAccumulator
 from robotino_gym.model import RobotinoParams, body_twist, wrap_angle
 from robotino_gym.model.kinematics import integrate_pose
@@ -114,6 +114,7 @@ class BatchCore:
             LaserLocalisation(
                 rate=d.localisation_noise[0],
                 noise_std=(d.localisation_noise[1],) * 2 + (d.localisation_noise[2],),
+                blend=d.localisation_noise[3],
             )
             if d.localisation_noise is not None
             else None
@@ -210,7 +211,7 @@ class BatchCore:
             if self.task_pool:
                 self.rows[i] = int(rng.integers(self.task_pool))
             else:
-                self.tables.write(i, *self._sample_task(i, rng, track))
+                self.tables.write(i, self._sample_task(i, rng, track))
             start = self.tables.ref[self.rows[i], 0, :3].copy()
             if cfg.start_noise > 0:
                 start = start + rng.normal(0.0, cfg.start_noise, 3)
@@ -259,7 +260,7 @@ class BatchCore:
         self._update_path(m)
         self._update_reference(m)
 
-    def _sample_task(self, i: int, rng: np.random.Generator, track: Any) -> tuple:
+    def _sample_task(self, i: int, rng: np.random.Generator, track: Any) -> Episode:
         field = None
         if self.tasks.tracks is None:
             if self._layouts[i] is None or self._layout_age[i] >= self.config.layout_episodes:
@@ -267,8 +268,7 @@ class BatchCore:
                 self._layout_age[i] = 0
             self._layout_age[i] += 1
             field = self._layouts[i]
-        ep = self.tasks.sample(rng, track=track, field=field)
-        return ep.reference, ep.field, ep.name
+        return self.tasks.sample(rng, track=track, field=field)
 
     def _fill_pool(self) -> None:
         """Draw the pool's tasks from a generator spawned from robot 0's."""
@@ -278,8 +278,7 @@ class BatchCore:
             if self.tasks.tracks is None and (layout is None or age >= self.config.layout_episodes):
                 layout, age = self.tasks.new_layout(rng), 0
             age += 1
-            ep = self.tasks.sample(rng, field=layout)
-            self.tables.write(j, ep.reference, ep.field, ep.name)
+            self.tables.write(j, self.tasks.sample(rng, field=layout))
         self._pool_filled = True
 
     def _rebuild_plant(self) -> None:
@@ -496,7 +495,7 @@ class BatchCore:
         pose = self.state[i, POSE]
         ref = self.ref_pose[i]
         return {
-            "task": self.tables.names[self.rows[i]],
+            "task": self.tables.episodes[self.rows[i]].name,
             "time": float(self.time[i]),
             "reference_time": float(self.tau[i]),
             "pose": pose.copy(),

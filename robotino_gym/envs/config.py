@@ -58,8 +58,9 @@ class Disturbances:
     encoder_quantisation:
         Odometry from encoder increments (2000 per motor revolution) instead of exact angles.
     localisation_noise:
-        Absolute position fixes (laser-like localisation): rate [Hz] and noise std [m], [rad].
-        ``None`` switches them off.
+        Absolute position fixes (laser-like localisation): ``(rate [Hz], noise std [m],
+        noise std [rad], blend)``; each fix moves the estimate the fraction ``blend`` (0 to 1)
+        of the way to the fix (1: the estimate is replaced). ``None`` switches them off.
     latency_steps:
         Actuation latency in control periods (0: the command acts in the step it is given).
     """
@@ -69,7 +70,7 @@ class Disturbances:
     wheel_slip: bool = False
     odometry_scale_error: float = 0.0
     encoder_quantisation: bool = False
-    localisation_noise: tuple[float, float, float] | None = None
+    localisation_noise: tuple[float, float, float, float] | None = None
     latency_steps: int = 0
 
     @property
@@ -87,9 +88,12 @@ REALISTIC = Disturbances(
     param_spread=0.1,
     battery_voltage=(22.5, 24.0),  # [V], motors stop below 22.5 V (REC controld2.conf)
     wheel_slip=True,
-    odometry_scale_error=0.01,
+    # calibrated odometry: wheel radius known to 0.2 % (a 1 % error drifts 0.1 m over a few m)
+    odometry_scale_error=0.002,
     encoder_quantisation=True,
-    localisation_noise=(10.0, 0.005, 0.01),  # [Hz], [m], [rad]: a laser scan matcher
+    # a laser scan matcher at 10 Hz with 5 mm / 0.01 rad noise, fused by a complementary
+    # filter (blend 0.1) rather than by resetting the estimate to each noisy fix
+    localisation_noise=(10.0, 0.005, 0.01, 0.1),
     latency_steps=1,  # one control period of WLAN/driver delay
 )
 NONE = Disturbances()
@@ -285,16 +289,21 @@ def resolve_disturbances(config: EnvConfig) -> Disturbances:
             d = dataclasses.replace(d, localisation_noise=REALISTIC.localisation_noise)
         else:
             try:
-                rate, sxy, sphi = (float(x) for x in d.localisation_noise)
+                values = [float(x) for x in d.localisation_noise]
+                rate, sxy, sphi = values[:3]
+                blend = values[3] if len(values) == 4 else 1.0
+                if len(values) not in (3, 4):
+                    raise ValueError
             except (TypeError, ValueError):
                 raise ValueError(
-                    "localisation_noise must be None/False, True or (rate_hz, std_m, std_rad), "
-                    f"got {d.localisation_noise!r}"
+                    "localisation_noise must be None/False, True or (rate_hz, std_m, std_rad"
+                    f"[, blend]), got {d.localisation_noise!r}"
                 ) from None
             _in_range("localisation_noise rate", rate, 0.01, 1000.0)
             _in_range("localisation_noise std_m", sxy, 0.0, 1.0)
             _in_range("localisation_noise std_rad", sphi, 0.0, 1.0)
-            d = dataclasses.replace(d, localisation_noise=(rate, sxy, sphi))
+            _in_range("localisation_noise blend", blend, 1e-6, 1.0)
+            d = dataclasses.replace(d, localisation_noise=(rate, sxy, sphi, blend))
     for name in ("wheel_slip", "encoder_quantisation"):
         if not isinstance(getattr(d, name), bool):
             raise ValueError(f"{name} must be True or False, got {getattr(d, name)!r}")

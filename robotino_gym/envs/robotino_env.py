@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from robotino_gym.envs import core
 from robotino_gym.envs.batch import BatchCore
 from robotino_gym.envs.config import EnvConfig
-from robotino_gym.envs.tasks import TaskSource
+from robotino_gym.envs.tasks import Episode, TaskSource
 from robotino_gym.model import RobotinoParams
 
 _RESET_OPTIONS = ("track",)
@@ -60,6 +60,12 @@ class RobotinoEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     @property
     def tasks(self) -> TaskSource:
         return self.core.tasks
+
+    @property
+    def episode(self) -> Episode | None:
+        """The current episode: its name, field layout, path and reference (``None`` before
+        the first reset)."""
+        return self.core.tables.episodes[self.core.rows[0]] if self._started else None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -125,8 +131,8 @@ class RobotinoEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         c = self.core
         info = c.info(0)
         return {
-            "field": c.tables.fields[c.rows[0]],
-            "path": c.tables.references[c.rows[0]].path,
+            "field": self.episode.field,
+            "path": self.episode.path,
             "pose": info["pose"],
             "reference": info["pose_reference"],
             "trail": np.array(self._trail),

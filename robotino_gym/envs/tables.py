@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from robotino_gym.envs.tasks import Episode
 from robotino_gym.field import Boxes
 from robotino_gym.field.geometry import wall_distance
-from robotino_gym.trajectory import ReferenceTrajectory
 
 #: Arc-length spacing of the path table [m].
 PATH_SPACING = 0.02
@@ -84,13 +84,12 @@ class EpisodeTables:
         self.box_half = np.zeros((r, self.n_boxes, 2))
         self.box_cos = np.ones((r, self.n_boxes))
         self.box_sin = np.zeros((r, self.n_boxes))
-        self.names: list[str] = [""] * r
-        self.fields: list[object] = [None] * r
-        self.references: list[ReferenceTrajectory | None] = [None] * r
+        self.episodes: list[Episode | None] = [None] * r
 
     # ------------------------------------------------------------------ writing
-    def write(self, row: int, reference: ReferenceTrajectory, field: object, name: str) -> None:
-        """Sample ``reference`` into ``row``; ``field`` gives the obstacles of that episode."""
+    def write(self, row: int, episode: Episode) -> None:
+        """Sample ``episode``'s reference and path into ``row``, with its field's obstacles."""
+        reference, field = episode.reference, episode.field
         sample = reference.sample(self.dt)
         k = sample.t.shape[0]
         path = reference.path
@@ -125,9 +124,7 @@ class EpisodeTables:
         # is at least the samples' minimum minus h / 2
         d = field.clearance(self.path[row, :m, :2])[0]
         self.path_clearance[row] = float(d.min()) - 0.6 * self.spacing[row]  # |dr/ds| <= 1.2
-        self.names[row] = name
-        self.fields[row] = field
-        self.references[row] = reference
+        self.episodes[row] = episode
 
     def _grow(self, k: int, m: int) -> None:
         if k > self.ref.shape[1]:

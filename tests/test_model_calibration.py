@@ -68,3 +68,12 @@ def test_randomised_robots_spread_around_calibration():
     fits = np.array([fit_first_order(t, row, 0.3) for row in y])
     assert np.ptp(fits[:, 1]) > 1e-3  # robots differ
     assert np.all(np.abs(fits[:, 1] - 0.05) < 0.02)
+
+
+def test_calibration_report_within_identified_band():
+    from robotino_gym.model.calibration import calibration_report
+
+    rows = calibration_report()
+    assert [r["axis"] for r in rows] == ["forward", "sideways", "rotation"]
+    for r in rows:
+        assert abs(r["k"] - 0.90) <= 0.03 and abs(r["T_s"] - 0.05) <= 0.01

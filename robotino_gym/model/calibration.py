@@ -90,3 +90,26 @@ def step_response(
         state = plant.step(state, command, dt)
         ys.append(state[..., TWIST][..., index])
     return np.arange(steps + 1) * dt, np.stack(ys, axis=-1)
+
+
+#: Calibration steps inside the linear range (SPEC section 4): axis, amplitude, unit.
+CALIBRATION_STEPS = (("forward", 0.3, "m/s"), ("sideways", 0.3, "m/s"), ("rotation", 2.0, "rad/s"))
+
+
+def calibration_report(
+    plant: Plant | None = None, duration: float = 0.5, dt: float = 0.02
+) -> list[dict[str, float | str]]:
+    """First-order fits ``(k, T)`` of a plant's step responses on the three body axes.
+
+    Default: the motor plant with its default (calibrated) inner loop. One row per entry of
+    :data:`CALIBRATION_STEPS`, with the identified values of the thesis (4.7) beside the fit.
+    """
+    from robotino_gym.model.plants import make_plant
+
+    plant = make_plant("motor") if plant is None else plant
+    rows: list[dict[str, float | str]] = []
+    for axis, amplitude, unit in CALIBRATION_STEPS:
+        t, y = step_response(plant, axis, amplitude, duration, dt)
+        k, tc = fit_first_order(t, y, amplitude)
+        rows.append({"axis": axis, "step": amplitude, "unit": unit, "k": k, "T_s": tc})
+    return rows

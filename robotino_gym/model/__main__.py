@@ -1,4 +1,4 @@
-"""``python -m robotino_gym.model``: the motor plant's calibration against the identified response."""
+"""``python -m robotino_gym.model``: the motor plant calibrated against the identified response."""
 
 from robotino_gym.model.calibration import calibration_report
 

@@ -206,31 +206,29 @@ class BatchCore:
                 raise ValueError("option 'track' is not available with a task pool")
             if not self._pool_filled:
                 self._fill_pool()
-        for i in idx:
+        starts = np.zeros((idx.size, 3))
+        for n_i, i in enumerate(idx):
+            # per-robot draws, in a fixed order, from the robot's own generator
             rng = self.rngs[i]
             if self.task_pool:
                 self.rows[i] = int(rng.integers(self.task_pool))
             else:
                 self.tables.write(i, self._sample_task(i, rng, track))
-            start = self.tables.ref[self.rows[i], 0, :3].copy()
+            starts[n_i] = self.tables.ref[self.rows[i], 0, :3]
             if cfg.start_noise > 0:
-                start = start + rng.normal(0.0, cfg.start_noise, 3)
+                starts[n_i] += rng.normal(0.0, cfg.start_noise, 3)
             if self.randomised:
                 plant = randomise_plant(self.nominal_plant, rng, d.param_spread, d.battery_voltage)
                 self._env_plants[i] = plant
                 for name, arr in self._rand_arrays.items():
                     source = plant if isinstance(plant, FirstOrderPlant) else plant.params
                     arr[i] = getattr(source, name)
-            self.state[i] = self.nominal_plant.initial_state(start)
-            self.odo_scale[i] = (
-                1.0 + rng.uniform(-d.odometry_scale_error, d.odometry_scale_error, 3)
-                if d.odometry_scale_error > 0
-                else 1.0
-            )
-            duration = self.tables.duration[self.rows[i]]
-            self.time_limit[i] = cfg.time_limit_factor * duration + cfg.settle_time
+            if d.odometry_scale_error > 0:
+                e = d.odometry_scale_error
+                self.odo_scale[i] = 1.0 + rng.uniform(-e, e, 3)
             if self.localisation is not None:
-                fixes = math.ceil(self.time_limit[i] * self.localisation.rate) + 2
+                limit = cfg.time_limit_factor * self.tables.duration[self.rows[i]]
+                fixes = math.ceil((limit + cfg.settle_time) * self.localisation.rate) + 2
                 if fixes > self.fix_noise.shape[1]:
                     grown = np.zeros((self.n, fixes, 3))
                     grown[:, : self.fix_noise.shape[1]] = self.fix_noise
@@ -238,6 +236,9 @@ class BatchCore:
                 self.fix_noise[i, :fixes] = rng.normal(0.0, 1.0, (fixes, 3)) * np.asarray(
                     self.localisation.noise_std
                 )
+        self.state[idx] = self.nominal_plant.initial_state(starts)
+        duration = self.tables.duration[self.rows[idx]]
+        self.time_limit[idx] = cfg.time_limit_factor * duration + cfg.settle_time
         if self.randomised:
             self._rebuild_plant()
         m = mask

@@ -158,11 +158,11 @@ class EpisodeTables:
         flat = self.ref.reshape(-1, 6)
         j = np.clip(np.floor(x).astype(np.int64), 0, self.n_ref[rows] - 1)
         base = np.asarray(rows) * cap
-        a = flat[base + j]
+        a = np.take(flat, base + j, axis=0)  # take: a faster gather than fancy indexing
         if np.all(on_grid):
             return a[..., :3], a[..., 3:]
         u = np.clip(x - j, 0.0, 1.0)[..., None]
-        b = flat[base + np.minimum(j + 1, cap - 1)]
+        b = np.take(flat, base + np.minimum(j + 1, cap - 1), axis=0)
         pose, _ = hermite(a[..., :3], a[..., 3:], b[..., :3], b[..., 3:], u, self.dt)
         vel = a[..., 3:] + u * (b[..., 3:] - a[..., 3:])
         return pose, vel
@@ -170,7 +170,7 @@ class EpisodeTables:
     def _cubics(self, rows: NDArray, j: NDArray) -> NDArray:
         """The ``(..., 4, 3)`` coefficients of interval ``j`` of each row."""
         cap = self.coef.shape[1]
-        return self.coef.reshape(-1, 4, 3)[np.asarray(rows) * cap + j]
+        return np.take(self.coef.reshape(-1, 4, 3), np.asarray(rows) * cap + j, axis=0)
 
     def path_at(self, rows: NDArray, s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """Path position ``(..., 2)``, heading ``(...)`` and unit tangent ``(..., 2)`` at ``s``.

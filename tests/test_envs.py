@@ -298,3 +298,53 @@ def test_rgb_render():
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     assert frame.std() > 5  # not blank
     env.close()
+
+
+def test_record_video(tmp_path):
+    pytest.importorskip("moviepy")
+    from gymnasium.wrappers import RecordVideo
+
+    env = make(IDS[0], render_mode="rgb_array", tasks="examples", max_deviation=0.05)
+    folder = tmp_path / "videos"  # RecordVideo warns when the folder exists already
+    env = RecordVideo(env, str(folder), episode_trigger=lambda e: True, disable_logger=True)
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    for _ in range(40):
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        if term or trunc:
+            break
+    env.close()
+    videos = list(folder.glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 1000
+
+
+def test_thousand_random_episodes_finite_over_all_modes():
+    """1,000 random-action episodes over every id, plant and action mode (batch env, the same
+    code as the single env): observations and rewards stay finite and inside the space."""
+    from robotino_gym.envs.vector import PathFollowingVectorEnv, SplineTrackingVectorEnv
+
+    episodes = 0
+    rng = np.random.default_rng(0)
+    cases = [
+        (cls, p, a) for cls in (SplineTrackingVectorEnv, PathFollowingVectorEnv) for p, a in MODES
+    ]
+    per_case = 1000 // len(cases) + 1
+    for cls, plant, action in cases:
+        envs = cls(
+            num_envs=32,
+            task_pool=4,
+            plant=plant,
+            action=action,
+            disturbances="realistic",
+            max_deviation=0.02,  # random actions end episodes soon
+        )
+        envs.reset(seed=int(rng.integers(1 << 30)))
+        done_here = 0
+        while done_here < per_case:
+            a = rng.uniform(-1, 1, envs.action_space.shape).astype(np.float32)
+            obs, rew, term, trunc, _ = envs.step(a)
+            assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew))
+            assert np.all(np.abs(obs) <= OBS_BOUND)
+            done_here += int(np.sum(term | trunc))
+        episodes += done_here
+    assert episodes >= 1000

@@ -86,7 +86,8 @@ def test_comparison_outputs(runs: tuple[list[Path], Path], tmp_path: Path) -> No
 
     saved = json.loads((out / "comparison.json").read_text())
     assert saved == json.loads(json.dumps(result))
-    assert set(saved) == {"settings", "conditions"}
+    assert set(saved) == {"settings", "notes", "conditions"}
+    assert saved["notes"] == []  # trained and compared with the same library
     assert [c["disturbances"] for c in saved["conditions"]] == ["none", "realistic"]
     episodes = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
     for cond in saved["conditions"]:
@@ -135,3 +136,17 @@ def test_comparison_outputs(runs: tuple[list[Path], Path], tmp_path: Path) -> No
     assert "| rms_path_error_mm [mm] |" in md and "Over training seeds" in md
     rms_row = next(line for line in md.splitlines() if line.startswith("| rms_path_error_mm [mm]"))
     assert rms_row.count("±") == 2
+
+
+def test_a_changed_preset_is_reported(runs: tuple[list[Path], Path], tmp_path: Path) -> None:
+    folders, _ = runs
+    run = tmp_path / folders[0].name
+    shutil.copytree(folders[0], run)
+    cfg = tt.RunConfig.load(run)
+    assert compare.preset_drift(run, cfg) is None
+    meta = json.loads((run / tt.META_FILE).read_text())
+    assert meta["disturbances"] == tt.resolved_disturbances(cfg.env_kwargs)
+    meta["disturbances"]["latency_steps"] = 3  # as if the preset had meant 3 steps then
+    (run / tt.META_FILE).write_text(json.dumps(meta))
+    note = compare.preset_drift(run, cfg)
+    assert note is not None and "'latency_steps': (3, 0)" in note

@@ -36,23 +36,19 @@ from robotino_gym.metrics import METRIC_UNITS, cvar
 from train.train import (
     BEST_MODEL,
     FINAL_MODEL,
+    META_FILE,
     RunConfig,
     _write_json,
     _write_text,
     build_parser,
     git_info,
+    resolved_disturbances,
     short_env_id,
 )
 
 #: Metrics reported per policy: the env's episode metrics and the evaluation script's
 #: pose-estimate metrics.
 METRICS = (*METRIC_UNITS, *ESTIMATE_METRICS)
-UNITS = {
-    **METRIC_UNITS,
-    "mse_path_est_mm2": "mm^2",
-    "max_path_error_est_mm": "mm",
-    "goal_error_est_mm": "mm",
-}
 #: Fraction of worst episodes in the CVaR of the maximum path deviation.
 CVAR_ALPHA = 0.1
 #: Evaluation seed ``s`` resets episode ``i`` of a track with ``s * SEED_STRIDE + i``.
@@ -61,6 +57,14 @@ SEED_STRIDE = 10_000
 KEY_METRICS = ("rms_path_error_mm", "max_path_error_mm", "transport_time_s")
 #: Env settings that only concern the action (the baseline is run once per other setting).
 ACTION_KEYS = ("action", "residual_scale", "time_warp")
+#: Units of the metrics METRIC_UNITS does not list, by the suffix of their name.
+SUFFIX_UNITS = {"_mm2": "mm^2", "_mm": "mm", "_deg": "deg", "_s": "s"}
+
+
+def unit(key: str) -> str:
+    if key in METRIC_UNITS:
+        return METRIC_UNITS[key]
+    return next((u for suffix, u in SUFFIX_UNITS.items() if key.endswith(suffix)), "")
 
 
 @dataclass
@@ -78,6 +82,9 @@ class Args:
     """Evaluation seeds; seed s resets episode i of a track with s * 10000 + i."""
     disturbances: list[str] | None = None
     """Disturbance presets to compare under (none, realistic); default: each run's own."""
+    env_kwargs: dict = field(default_factory=dict)
+    """JSON object of EnvConfig fields applied to every policy's env after the run's settings
+    and --disturbances, e.g. '{"latency_steps": 2}'."""
     model: str = field(default="best", metadata={"choices": ("best", "final")})
     """Which model of each run: the best on the held-out tracks during training, or the final."""
     out: str = "comparison"
@@ -117,15 +124,38 @@ def _canonical(value: Any) -> str:
     return json.dumps(value, sort_keys=True, default=str)
 
 
-def _eval_kwargs(cfg: RunConfig, disturbances: str | None) -> dict[str, Any]:
+def _eval_kwargs(
+    cfg: RunConfig, disturbances: str | None, extra: Mapping[str, Any]
+) -> dict[str, Any]:
     kwargs = {k: v for k, v in cfg.env_kwargs.items() if k != "tasks"}
     if disturbances is not None:
         kwargs["disturbances"] = disturbances
-    return kwargs
+    return kwargs | dict(extra)
+
+
+def preset_drift(run: Path, cfg: RunConfig) -> str | None:
+    """A note if the run's disturbance settings resolve differently now than when it trained
+    (a preset changed in the library since), else ``None``."""
+    meta_file = run / META_FILE
+    if not meta_file.is_file():
+        return None
+    then = json.loads(meta_file.read_text()).get("disturbances")
+    now = resolved_disturbances(cfg.env_kwargs)
+    if then is None or then == now:
+        return None
+    changed = {k: (then.get(k), now[k]) for k in now if then.get(k) != now[k]}
+    commit = (json.loads(meta_file.read_text()).get("git") or {}).get("commit") or "?"
+    return (
+        f"{run.name} trained at commit {commit[:10]} where its disturbance settings meant "
+        f"something else; changed since (then, now): {changed}"
+    )
 
 
 def group_runs(
-    runs: Sequence[str | Path], disturbances: str | None, model: str
+    runs: Sequence[str | Path],
+    disturbances: str | None,
+    model: str,
+    extra: Mapping[str, Any] | None = None,
 ) -> tuple[list[Policy], list[Policy]]:
     """``(baselines, agent groups)`` for one evaluation condition.
 
@@ -146,7 +176,7 @@ def group_runs(
     agents: list[Policy] = []
     for members in groups.values():
         cfg = members[0][1]
-        kwargs = _eval_kwargs(cfg, disturbances)
+        kwargs = _eval_kwargs(cfg, disturbances, extra or {})
         label = f"{cfg.algo} {cfg.env_kwargs.get('action', 'twist')}"
         trained = cfg.env_kwargs.get("disturbances", "none")
         if disturbances is not None and trained != disturbances:
@@ -317,6 +347,9 @@ def markdown(result: Mapping[str, Any]) -> str:
         "Cells: mean ± std over all episodes (training seeds x evaluation seeds x episodes x "
         "tracks). CVaR10: mean of the worst 10 % of the episodes' maximum path deviation.",
     ]
+    if s["env_kwargs"]:
+        lines += ["", f"Env settings applied to every policy: `{json.dumps(s['env_kwargs'])}`."]
+    lines += [f"\n**Note:** {note}" for note in result.get("notes", [])]
     for cond in result["conditions"]:
         policies = cond["policies"]
         labels = [p["label"] for p in policies]
@@ -331,8 +364,7 @@ def markdown(result: Mapping[str, Any]) -> str:
              *(_fmt(p["stats"]["cvar10_max_path_error_mm"]) for p in policies)],
         ]  # fmt: skip
         for key in METRICS:
-            unit = UNITS.get(key, "")
-            name = f"{key} [{unit}]" if unit else key
+            name = f"{key} [{unit(key)}]" if unit(key) else key
             rows.append([name, *(_pm(p["stats"]["metrics"][key]) for p in policies)])
         for key in (
             *(f"{k}_change_pct" for k in KEY_METRICS),
@@ -397,8 +429,8 @@ def plot_bars(cond: Mapping[str, Any], path: Path) -> Path:
             means, stds = [p["stats"][key] for p in policies], [0.0] * len(policies)
         ax.bar(x, means, yerr=stds, capsize=3, color=[f"C{i}" for i in range(len(labels))])
         ax.set_xticks(x, labels, rotation=25, ha="right", fontsize=7)
-        unit = UNITS.get(key, "mm" if key.startswith("cvar") else "")
-        ax.set_title(f"{key} [{unit}]" if unit else key, fontsize=8)
+        u = unit(key)
+        ax.set_title(f"{key} [{u}]" if u else key, fontsize=8)
         ax.grid(True, axis="y", alpha=0.3)
     fig.suptitle(f"{short_env_id(cond['env_id'])}, disturbances: {cond['disturbances']}")
     fig.tight_layout()
@@ -437,7 +469,7 @@ def compare(args: Args) -> dict[str, Any]:
     episodes_file.write_text("")
     conditions = []
     for disturbances in args.disturbances or [None]:
-        baselines, agents = group_runs(args.runs, disturbances, args.model)
+        baselines, agents = group_runs(args.runs, disturbances, args.model, args.env_kwargs)
         by_env: dict[str, list[Policy]] = {}
         for p in (*baselines, *agents):
             by_env.setdefault(p.env_id, []).append(p)
@@ -483,8 +515,10 @@ def compare(args: Args) -> dict[str, Any]:
                 cond["plots"].append(
                     str(report.plot_comparison(summaries, out / f"tracks_{cond_name}.png"))
                 )
+    notes = [n for run in args.runs if (n := preset_drift(Path(run), RunConfig.load(run)))]
     result = {
         "settings": {**dataclasses.asdict(args), "git": git_info()},
+        "notes": notes,
         "conditions": conditions,
     }
     _write_json(out / "comparison.json", result)

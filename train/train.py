@@ -385,7 +385,10 @@ class RunConfig:
         total = int(args.timesteps or float(raw.pop("n_timesteps")))
         raw.pop("n_timesteps", None)
         env_kwargs = dict(raw.pop("env_kwargs", None) or {}) | dict(args.env_kwargs)
-        eval_env_kwargs = env_kwargs | {"tasks": args.eval_tasks}
+        eval_tasks = args.eval_tasks
+        if eval_tasks not in ("examples", "thesis", "llsf") and Path(eval_tasks).is_file():
+            eval_tasks = str(Path(eval_tasks).resolve())  # usable from any working directory
+        eval_env_kwargs = env_kwargs | {"tasks": eval_tasks}
         EnvConfig.from_kwargs(**env_kwargs)  # fail now, not in a worker
         EnvConfig.from_kwargs(**eval_env_kwargs)
         if n_envs < 1 or total < 1:
@@ -426,9 +429,8 @@ class RunConfig:
 
 # ---------------------------------------------------------------------------- environments
 def make_env(env_id: str, **kwargs: Any) -> gym.Env:
-    """``gym.make`` after registering the ids (also in SubprocVecEnv workers)."""
-    import robotino_gym  # noqa: F401
-
+    """``gym.make``; a module-level function, so SubprocVecEnv workers import this module (and
+    with it ``robotino_gym``, which registers the ids)."""
     return gym.make(env_id, **kwargs)
 
 
@@ -543,6 +545,13 @@ def new_run_folder(cfg: RunConfig, parent: str | os.PathLike) -> Path:
             return run
         except FileExistsError:
             stamp += 1
+
+
+def resolved_disturbances(env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """What the env settings' disturbance preset and overrides resolve to in this library
+    version (JSON types), so that a later change of a preset's meaning can be noticed."""
+    config = EnvConfig.from_kwargs(**{k: v for k, v in env_kwargs.items() if k != "tasks"})
+    return json.loads(json.dumps(dataclasses.asdict(config.resolved_disturbances)))
 
 
 # ---------------------------------------------------------------------------- checkpoints
@@ -685,10 +694,11 @@ def describe(score: Mapping[str, Any]) -> str:
 class BaselineEvalCallback(_StepAligned, EvalCallback):
     """EvalCallback on the held-out tracks, scored like the baseline and logged beside it.
 
-    Each evaluation runs the agent (deterministic, through the training env's synchronised
+    Each evaluation runs the agent (deterministic, through a frozen copy of the training env's
     observation statistics) on the same seeded episodes as ``baseline``, appends a line to
     ``evaluations.jsonl`` and ``evaluations.npz``, prints one line, records ``eval/*`` in
-    TensorBoard and keeps the best model by mean reward (with its VecNormalize statistics).
+    TensorBoard and keeps the best model by selection score (see :func:`score_records`), with
+    its VecNormalize statistics.
     """
 
     def __init__(
@@ -875,7 +885,12 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
         cfg.save(run_dir)
         _write_json(
             run_dir / META_FILE,
-            {"git": git_info(), "versions": package_versions(), "command": sys.argv},
+            {
+                "git": git_info(),
+                "versions": package_versions(),
+                "command": sys.argv,
+                "disturbances": resolved_disturbances(cfg.env_kwargs),
+            },
         )
         _print(f"run folder: {run_dir}")
 

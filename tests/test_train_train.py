@@ -101,15 +101,17 @@ def _args(files: dict[str, Path], algo: str, run_dir: Path, **changes) -> tt.Arg
 
 
 class StopAt(BaseCallback):
-    """Interrupt training (as Ctrl-C would) once ``steps`` environment steps are done."""
+    """Raise ``error`` once ``steps`` environment steps are done (KeyboardInterrupt: as Ctrl-C
+    would; anything else: a crash, with no chance to save)."""
 
-    def __init__(self, steps: int) -> None:
+    def __init__(self, steps: int, error: type[BaseException] = KeyboardInterrupt) -> None:
         super().__init__()
         self.steps = steps
+        self.error = error
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self.steps:
-            raise KeyboardInterrupt
+            raise self.error
         return True
 
 
@@ -316,6 +318,34 @@ def test_resume_continues_the_step_counter_and_the_schedule(
     lines = (run / "evaluations.jsonl").read_text()
     assert lines.startswith(history)
     assert [json.loads(x)["timesteps"] for x in lines.splitlines()] == [1000, 2000, 3000]
+
+
+def test_resume_after_a_crash_drops_the_lost_evaluations(
+    files: dict[str, Path], tmp_path: Path
+) -> None:
+    args = _args(files, "ppo", tmp_path, timesteps=3000, eval_freq=500)
+    with pytest.raises(RuntimeError):
+        tt.train(args, callbacks=[StopAt(1600, RuntimeError)])
+    run = next(tmp_path.iterdir())
+    assert tt.latest_checkpoint(run, tt.RunConfig.load(run)).steps == 1000
+    before = [json.loads(x) for x in (run / "evaluations.jsonl").read_text().splitlines()]
+    assert [x["timesteps"] for x in before] == [500, 1000, 1500]
+
+    tt.train(tt.Args(resume=str(run), progress_bar="off"))
+    after = [json.loads(x) for x in (run / "evaluations.jsonl").read_text().splitlines()]
+    assert [x["timesteps"] for x in after] == [500, 1000, 1500, 2000, 2500, 3000]
+    assert after[:2] == before[:2]
+    assert list(np.load(run / "evaluations.npz")["timesteps"]) == [
+        500,
+        1000,
+        1500,
+        2000,
+        2500,
+        3000,
+    ]
+    best = json.loads((run / "best" / "score.json").read_text())
+    scores = [x["agent"]["selection_score"] for x in (*before, *after)]
+    assert best["selection_score"] == max(scores)  # the model on disk is the best one seen
 
 
 def test_resume_restores_the_replay_buffer(files: dict[str, Path], tmp_path: Path) -> None:

@@ -17,11 +17,13 @@ The run folder ``{run_dir}/{env}__{algo}__{seed}__{time}`` holds:
 ``config.yml``                    resolved configuration (arguments, env and eval settings,
                                   hyperparameters in the zoo's syntax); read by ``--resume`` and
                                   ``train.compare``
-``meta.json``                     git commit and dirty flag, package versions, command line
+``meta.json``                     git commit and dirty flag, package versions, command line, what
+                                  the disturbance settings resolved to
 ``baseline_eval.json``            the baseline's score on the evaluation episodes
 ``evaluations.jsonl``, ``.npz``   one line per evaluation, agent and baseline side by side
 ``best/model.zip``                best model on the held-out tracks, with its observation
 ``best/vecnormalize.pkl``         statistics (``python -m baselines.evaluate --policy`` reads both)
+``best/score.json``               and its evaluation
 ``final/``                        the same for the model at the end of training
 ``checkpoints/``                  ``rl_model_{steps}_steps.zip`` with ``rl_model_vecnormalize_*``
                                   and (off-policy) ``rl_model_replay_buffer_*`` (SB3's names)
@@ -30,7 +32,9 @@ The run folder ``{run_dir}/{env}__{algo}__{seed}__{time}`` holds:
 ================================  ================================================================
 
 Every file is written whole (to a temporary name, then renamed), so an interruption leaves only
-complete files behind; Ctrl-C writes a checkpoint before exiting.
+complete files behind; Ctrl-C writes a checkpoint before exiting. After a crash, ``--resume``
+continues from the last checkpoint and drops the evaluations logged after it (their training is
+lost); a best model saved in that lost stretch stays, with its ``score.json``, unless beaten.
 """
 
 from __future__ import annotations
@@ -100,6 +104,7 @@ META_FILE = "meta.json"
 BASELINE_FILE = "baseline_eval.json"
 EVAL_LOG = "evaluations.jsonl"
 BEST_MODEL = "best/model.zip"
+BEST_SCORE = "best/score.json"
 FINAL_MODEL = "final/model.zip"
 CHECKPOINT_DIR = "checkpoints"
 CHECKPOINT_PREFIX = "rl_model"
@@ -720,11 +725,13 @@ class BaselineEvalCallback(_StepAligned, EvalCallback):
         self.score = score
         self.baseline = dict(baseline)
         self.run_dir = run_dir
-        for line in history:  # a resumed run keeps its best model unless beaten
+        for line in history:
             self.evaluations_timesteps.append(int(line["timesteps"]))
             self.evaluations_results.append(list(line["agent"]["rewards"]))
             self.evaluations_length.append(list(line["agent"]["lengths"]))
-            self.best_mean_reward = max(self.best_mean_reward, line["agent"]["selection_score"])
+        best_file = run_dir / BEST_SCORE
+        if best_file.is_file():  # a resumed run keeps the best model on disk unless beaten
+            self.best_mean_reward = json.loads(best_file.read_text())["selection_score"]
 
     def _init_callback(self) -> None:
         # the eval env only carries observation statistics (episodes run in the evaluation
@@ -766,6 +773,7 @@ class BaselineEvalCallback(_StepAligned, EvalCallback):
         if best:
             self.best_mean_reward = agent["selection_score"]
             save_model(self.model, self.run_dir / BEST_MODEL)
+            _write_json(self.run_dir / BEST_SCORE, {"timesteps": self.num_timesteps, **agent})
         _print(
             f"eval @ {self.num_timesteps} steps: agent {describe(agent)} | "
             f"baseline {describe(self.baseline)}{'  (new best)' if best else ''}"
@@ -815,16 +823,21 @@ def _progress_bar(setting: str) -> bool:
     return sys.stdout.isatty()
 
 
-def _read_history(run_dir: Path) -> list[dict[str, Any]]:
+def _resume_history(run_dir: Path, steps: int) -> list[dict[str, Any]]:
+    """The evaluations up to the checkpoint at ``steps``; later ones (of a session killed after
+    its last checkpoint, whose training is lost) are dropped from ``evaluations.jsonl``."""
     path = run_dir / EVAL_LOG
     if not path.is_file():
         return []
     lines = []
     for text in path.read_text().splitlines():
         try:
-            lines.append(json.loads(text))
+            line = json.loads(text)
         except json.JSONDecodeError:  # a line cut by a crash
             continue
+        if line["timesteps"] <= steps:
+            lines.append(line)
+    _write_text(path, "".join(json.dumps(line) + "\n" for line in lines))
     return lines
 
 
@@ -942,7 +955,7 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
                 baseline,
                 run_dir,
                 max(args.eval_freq // cfg.n_envs, 1),
-                history=_read_history(run_dir),
+                history=_resume_history(run_dir, checkpoint.steps) if checkpoint else (),
             )
         )
 

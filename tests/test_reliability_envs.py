@@ -343,15 +343,19 @@ def test_shortest_control_period_every_mode(env_id, plant, action):
 @pytest.mark.parametrize("env_id", IDS)
 @pytest.mark.parametrize("plant", ["kinematic", "first_order", "motor"])
 def test_robot_speed_limit_with_a_high_acceleration(env_id, plant):
-    for profile in ("curvature", "sinoid"):
-        env = single(env_id, tasks="examples", plant=plant, v_max=1.0, a_max=5.0, profile=profile)
-        info, _, terminated, _ = drive(env, baseline(env), track="lane_change")
-        assert terminated
-        if profile == "curvature" or info["is_success"]:  # the curvature profile is drivable
-            assert info["is_success"], info["episode_metrics"]
-        else:  # 1 m/s through the bends is not: an explicit failure, no collision
-            assert info["reward_terms"]["failure"] == -1.0 and not info["collision"]
-            assert info["path_deviation"] > 0.25
+    kwargs = {"tasks": "examples", "plant": plant, "v_max": 1.0, "a_max": 5.0}
+    track = "insertion_to_delivery"  # the example track with the tightest bends
+    env = single(env_id, profile="curvature", **kwargs)
+    info, _, terminated, _ = drive(env, baseline(env), track=track)
+    assert terminated and info["is_success"], info["episode_metrics"]  # slows for the bends
+    env = single(env_id, profile="sinoid", **kwargs)
+    info, _, terminated, _ = drive(env, baseline(env), track=track)
+    assert terminated
+    if plant == "kinematic":  # a robot without inertia follows 1 m/s through the bends
+        assert info["is_success"], info["episode_metrics"]
+    else:  # a real one cannot: an explicit failure, no collision
+        assert not info["is_success"] and not info["collision"]
+        assert info["reward_terms"]["failure"] == -1.0 and info["path_deviation"] > 0.25
 
 
 @pytest.mark.parametrize("env_id", IDS)

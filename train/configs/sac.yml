@@ -1,11 +1,12 @@
 # SAC hyperparameters for robotino_gym, in rl-baselines3-zoo's layout (one key per env id); see
 # ppo.yml for the rl_zoo3 command and the residual / twist set-ups.
 #
-# Budget: small networks and 8 gradient steps every 8 steps per worker keep SAC near 100-150
-# steps/s on a 2-core CPU; 1e5 steps take about 15 minutes.
+# Budget: small networks and 8 gradient steps per 16 transitions (2 workers x 8 steps) run at
+# about 350 steps/s on a 2-core CPU (measured with realistic disturbances); 3e5 steps take about
+# 15 minutes. Not tuned: a starting point.
 robotino_gym/SplineTracking-v0:
   n_envs: 2
-  n_timesteps: !!float 1e5
+  n_timesteps: !!float 3e5
   policy: MlpPolicy
   normalize: "dict(norm_obs=True, norm_reward=False)"
   env_kwargs:
@@ -23,7 +24,7 @@ robotino_gym/SplineTracking-v0:
 
 robotino_gym/PathFollowing-v0:
   n_envs: 2
-  n_timesteps: !!float 1e5
+  n_timesteps: !!float 3e5
   policy: MlpPolicy
   normalize: "dict(norm_obs=True, norm_reward=False)"
   env_kwargs:

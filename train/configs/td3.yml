@@ -1,10 +1,11 @@
 # TD3 hyperparameters for robotino_gym, in rl-baselines3-zoo's layout (one key per env id); see
 # ppo.yml for the rl_zoo3 command and the residual / twist set-ups.
 #
-# Budget: as sac.yml (about 15 minutes for 1e5 steps on a 2-core CPU).
+# Budget: as sac.yml; TD3 runs at about 580 steps/s on a 2-core CPU, 3e5 steps in about 9
+# minutes. Not tuned: a starting point.
 robotino_gym/SplineTracking-v0:
   n_envs: 2
-  n_timesteps: !!float 1e5
+  n_timesteps: !!float 3e5
   policy: MlpPolicy
   normalize: "dict(norm_obs=True, norm_reward=False)"
   env_kwargs:
@@ -23,7 +24,7 @@ robotino_gym/SplineTracking-v0:
 
 robotino_gym/PathFollowing-v0:
   n_envs: 2
-  n_timesteps: !!float 1e5
+  n_timesteps: !!float 3e5
   policy: MlpPolicy
   normalize: "dict(norm_obs=True, norm_reward=False)"
   env_kwargs:

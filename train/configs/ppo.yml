@@ -1,7 +1,8 @@
 # PPO hyperparameters for robotino_gym, in rl-baselines3-zoo's layout (one key per env id), so
 # `python -m rl_zoo3.train --algo ppo --env robotino_gym/SplineTracking-v0 --gym-packages
-# robotino_gym -conf train/configs/ppo.yml` reads them too (rl_zoo3 >= 2.7 for `env_kwargs` here;
-# older versions: drop the key and pass `--env-kwargs action:"'residual'"`).
+# robotino_gym -conf train/configs/ppo.yml` reads them too (`env_kwargs` in the file needs an
+# rl_zoo3 with rl-baselines3-zoo PR #504; with an older one drop the key and pass
+# `--env-kwargs action:"'residual'"`). Not tried here: rl_zoo3 is not installed.
 #
 # Starting point: the residual set-up (the agent adds a bounded correction to the cascade
 # controller, so the zero action is the classical baseline). Plain twist control is the other:

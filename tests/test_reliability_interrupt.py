@@ -277,17 +277,12 @@ def test_killed_training_continues_the_learning_rate_schedule(killed_training) -
     assert lr == pytest.approx(LR0 * (1.0 - steps / TOTAL), rel=1e-9)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="train.py BaselineEvalCallback: a resumed run reads the whole evaluations.jsonl "
-    "(also the lines the killed session wrote after its last checkpoint) and appends the "
-    "re-run evaluations of those steps again, e.g. timesteps [512, ..., 2048, 2560, 2560, "
-    "3072, ...]; the best model may come from the lost part",
-)
 def test_killed_training_logs_each_evaluation_once(killed_training) -> None:
+    # the killed session had evaluated past its last checkpoint; the resumed one redoes those
+    # steps, and the log keeps each evaluation once
+    assert killed_training["killed_evals"][-1] > CHECKPOINT_FREQ
     steps = eval_steps(killed_training["run"])
-    assert killed_training["killed_evals"][-1] > CHECKPOINT_FREQ  # evaluations after the kill
-    assert steps == sorted(set(steps)), steps
+    assert steps == list(range(EVAL_FREQ, TOTAL + 1, EVAL_FREQ)), steps
 
 
 def test_killed_training_leaves_no_partial_checkpoint(killed_training) -> None:

@@ -96,7 +96,7 @@ class Args:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:
-    return Args(**vars(build_parser(Args).parse_args(argv)))
+    return Args(**vars(build_parser(Args, "python -m train.compare").parse_args(argv)))
 
 
 # ---------------------------------------------------------------------------- policies

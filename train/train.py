@@ -192,10 +192,11 @@ def _json_object(text: str) -> dict:
     return value
 
 
-def build_parser(cls: type = Args, description: str | None = None) -> argparse.ArgumentParser:
+def build_parser(cls: type = Args, prog: str = "python -m train.train") -> argparse.ArgumentParser:
     """An argparse parser with one ``--option`` per dataclass field, its docstring as help."""
     parser = argparse.ArgumentParser(
-        description=description or cls.__doc__,
+        prog=prog,
+        description=cls.__doc__,
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     docs = _field_docs(cls)

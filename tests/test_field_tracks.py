@@ -141,7 +141,9 @@ def test_file_level_errors(tmp_path):
     path.write_text(
         '{"tracks": [{"name": "a", "waypoints": [[NaN, 1], [2, 2]], "v_max": 1, "a_max": 1}]}'
     )
-    with pytest.raises(ValueError, match=r"broken.json.*NaN is not allowed"):
+    with pytest.raises(
+        ValueError, match=r"broken.json.*tracks\[0\].*waypoints\[0\] must be finite"
+    ):
         load_tracks(path)
     with pytest.raises(ValueError, match="cannot be read"):
         load_tracks(tmp_path / "missing.json")

@@ -149,12 +149,6 @@ def test_bad_actions_are_refused_and_change_nothing(kind, env_id, bad):
     step_both(envs, good, good)  # the refused action left no trace
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core.py check_action: np.asarray(action, dtype=float) gives 'could not convert "
-    "string to float: 'abc'' for a string (naming no action) and, for a complex action, a "
-    "ComplexWarning (an error under pytest; otherwise the imaginary part is dropped silently)",
-)
 @pytest.mark.parametrize("bad", ["abc", np.array([0.1 + 1j, 0.0, 0.0])])
 def test_non_numeric_actions_are_refused_naming_the_action(bad):
     env = single(IDS[0], tasks="examples")
@@ -258,13 +252,6 @@ def test_seeds(env_id):
         envs.reset(seed=[1, 2])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="vector.py RobotinoVectorEnv.reset: a seed that is not a Python int is treated as a "
-    "list: np.int64(3) and 1.5 raise TypeError \"object is not iterable\", 'abc' raises "
-    "TypeError from SeedSequence, -5 raises numpy's ValueError 'expected non-negative integer' "
-    "(no 'seed' in either)",
-)
 @pytest.mark.parametrize("bad", [np.int64(3), 1.5, "abc", -5])
 def test_batch_env_bad_seeds_are_refused_naming_the_seed(bad):
     envs = batch(IDS[0], n=3)
@@ -272,13 +259,6 @@ def test_batch_env_bad_seeds_are_refused_naming_the_seed(bad):
         envs.reset(seed=bad)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="robotino_env.py / vector.py reset: dict(options) on options=[1] raises TypeError "
-    "'cannot convert dictionary update sequence element #0 to a sequence', options=5 TypeError "
-    "''int' object is not iterable', options='track' ValueError 'dictionary update sequence "
-    "element #0 has length 1; 2 is required' (none names options)",
-)
 @pytest.mark.parametrize("kind", ["single", "batch"])
 @pytest.mark.parametrize("bad", [[1], "track", 5])
 def test_options_that_are_not_a_mapping_are_refused(kind, bad):
@@ -287,13 +267,6 @@ def test_options_that_are_not_a_mapping_are_refused(kind, bad):
         env.reset(seed=0, options=bad)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="vector.py reset: a first reset with a partial reset_mask observes sub-envs that "
-    "never had an episode: tables.py path_at divides 0/0 (RuntimeWarning, an error under "
-    "pytest) and returns NaN observations; the next step raises RuntimeError 'step() on a "
-    "finished episode'",
-)
 def test_first_batch_reset_with_a_partial_mask():
     envs = batch(IDS[0], n=2)
     try:

@@ -19,7 +19,6 @@ import contextlib
 import itertools
 import json
 import math
-import re
 import signal
 import time
 
@@ -382,19 +381,14 @@ def test_planned_paths_are_collision_free_on_random_layouts(layout, start, goal,
     assert least == pytest.approx(path.min_clearance, abs=2e-3)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="planner.py _refine: with clearance=0 this pair is refused with 'still passes 0.185 m "
-    "from M10 (allowed >= 0.185 m)': both numbers are rounded to mm, so the message shows no "
-    "violation (the spline misses the bound by less than 0.5 mm)",
-)
-def test_planner_refusal_shows_why():
+def test_planner_does_not_refuse_for_rounding():
+    # with clearance 0 this pair's spline comes within 1e-10 m of the robot radius from M10: a
+    # rounding difference, not a violation, so it is planned (it was once refused with a message
+    # that showed 0.185 m against an allowed 0.185 m)
     field = LLSFField(facings_deg=(0, 0, 180, 180, 90, 90, -90, 0, 180, 90))
     start, goal = (4.836431715932681, 3.072430852866787), (4.784413051699768, 4.126213751160519)
-    message = refused(lambda: plan(field, start, goal, 0.0), "M10")
-    found = re.search(r"passes (\S+) m from \S+ \(allowed >= (\S+) m\)", message)
-    assert found is not None, message
-    assert float(found.group(1)) < float(found.group(2)), message
+    path = plan(field, start, goal, 0.0)
+    assert path.min_clearance >= ROBOT_RADIUS - 1e-9
 
 
 # ------------------------------------------------------------------------------ track files
@@ -651,11 +645,6 @@ def test_malformed_track_file_structure_is_refused(tmp_path, text, name):
     assert str(path) in message
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="tracks.py _waypoints/_positive: math.isfinite(10**400) raises OverflowError (not "
-    "ValueError) for an integer too large for a float, e.g. a 401-digit number in the file",
-)
 @pytest.mark.parametrize("key", ["waypoints", "v_max"])
 def test_overflowing_integers_in_track_files_are_refused(tmp_path, key):
     big = "1" + "0" * 400
@@ -671,12 +660,6 @@ def test_overflowing_integers_in_track_files_are_refused(tmp_path, key):
     assert "tracks[0]" in message
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="tracks.py load_tracks: the NaN/Infinity literals are rejected while decoding "
-    "('NaN is not allowed, every number must be finite'), so the message names neither the "
-    "track nor the field, unlike 1e999 which gets 'tracks[0] (...): v_max must be ...'",
-)
 @pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity"])
 def test_nan_literals_in_track_files_name_the_track_and_the_field(tmp_path, literal):
     path = tmp_path / "nan.json"
@@ -685,11 +668,6 @@ def test_nan_literals_in_track_files_name_the_track_and_the_field(tmp_path, lite
     assert "tracks[0]" in message
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="tracks.py load_tracks: a file that is not UTF-8 raises UnicodeDecodeError from "
-    "Path.read_text ('utf-8' codec can't decode byte 0xff ...), whose message names no file",
-)
 def test_undecodable_track_file_names_the_file(tmp_path):
     path = tmp_path / "binary.json"
     path.write_bytes(b"\xff\xfe{\x00")
@@ -698,11 +676,6 @@ def test_undecodable_track_file_names_the_file(tmp_path):
 
 
 # --- states, kinematics and planner arguments that are not checked -----------------------
-@pytest.mark.xfail(
-    strict=True,
-    reason="plants.py _check_state checks the shape only: a NaN or inf in the state is "
-    "propagated, e.g. KinematicPlant().step(state with x = nan, ...) returns x = nan",
-)
 @pytest.mark.parametrize("name", ["kinematic", "first_order", "motor"])
 @pytest.mark.parametrize("bad", [math.nan, math.inf])
 def test_non_finite_plant_state_is_refused(name, bad):
@@ -711,31 +684,15 @@ def test_non_finite_plant_state_is_refused(name, bad):
     refused(lambda: PLANTS[name].step(state, [0.1, 0.0, 0.0], 0.02), "state")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="plants.py MotorPlant.step_voltage passes the voltage to _prepare, which checks it "
-    "as 'command': step_voltage(state, [nan, 0, 0], dt) says 'command must be finite'",
-)
 def test_non_finite_voltage_is_named_voltage():
     refused(lambda: PLANTS["motor"].step_voltage(STATES["motor"], [math.nan, 0, 0], 0.02), "volt")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="kinematics.py wheel_speeds/body_twist check the shape only: wheel_speeds([nan, 0, 0]) "
-    "returns [nan, 0, nan], body_twist([inf, 0, 0]) returns [-inf, inf, inf] (a check costs "
-    "about a microsecond per call on the env's hot path)",
-)
 @pytest.mark.parametrize(("name", "fn"), [("twist", wheel_speeds), ("wheel_speeds", body_twist)])
 def test_non_finite_kinematics_input_is_refused(name, fn):
     refused(lambda: fn([math.nan, 0.0, 0.0]), name)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="planner.py plan: np.isfinite(clearance) raises TypeError for clearance='0.05' or "
-    "None (same for robot_radius and spline_margin) instead of a ValueError naming it",
-)
 @pytest.mark.parametrize("name", ["clearance", "robot_radius", "spline_margin"])
 @pytest.mark.parametrize("bad", ["0.05", None])
 def test_non_numeric_planner_arguments_are_refused(name, bad):
@@ -805,33 +762,15 @@ def test_env_integer_settings_are_refused(name, value):
     refused(lambda: EnvConfig(**{name: value}), name)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="config.py: bools pass the isinstance(value, int) checks; EnvConfig(preview_points="
-    "True) builds and reset() fails in batch.py observe with TypeError 'an integer is "
-    "required', latency_steps=True fails in BatchCore._allocate the same way, "
-    "layout_episodes=True is silently taken as 1",
-)
 @pytest.mark.parametrize("name", ["preview_points", "latency_steps", "layout_episodes"])
 def test_env_integer_settings_refuse_bools(name):
     refused(lambda: EnvConfig(**{name: True}), name)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="config.py EnvConfig.__post_init__: math.isfinite('a') raises TypeError for "
-    "reward_weights={'tracking': 'a'} instead of a ValueError naming reward_weights",
-)
 def test_env_reward_weights_must_be_numbers():
     refused(lambda: EnvConfig(reward_weights={"tracking": "a"}), "reward_weights")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="config.py _in_range accepts only int and float: EnvConfig(dt=np.float32(0.02)) is "
-    "refused with 'dt must be a finite number in [0.001, 0.1], got np.float32(0.02)', a value "
-    "that is in range (the plants and profiles accept numpy floats)",
-)
 def test_env_settings_accept_numpy_floats():
     assert EnvConfig(dt=np.float32(0.02), k_p=np.float64(8.0)).dt == pytest.approx(0.02)
 

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 PLANTS = ("kinematic", "first_order", "motor")
 ACTIONS = ("twist", "wheel_speed", "voltage", "residual")
@@ -196,11 +199,11 @@ class EnvConfig:
         _in_range("k_p", self.k_p, 1e-6, 100.0)
         _in_range("time_warp", self.time_warp, 0.0, 1.0)
         _in_range("clearance", self.clearance, 0.0, 0.5)
-        if not isinstance(self.layout_episodes, int) or not 1 <= self.layout_episodes <= 10**6:
+        if not _is_int(self.layout_episodes) or not 1 <= self.layout_episodes <= 10**6:
             raise ValueError(
                 f"layout_episodes must be an int in [1, 1000000], got {self.layout_episodes!r}"
             )
-        if not isinstance(self.preview_points, int) or not 0 <= self.preview_points <= 50:
+        if not _is_int(self.preview_points) or not 0 <= self.preview_points <= 50:
             raise ValueError(
                 f"preview_points must be an int in [0, 50], got {self.preview_points!r}"
             )
@@ -224,7 +227,7 @@ class EnvConfig:
                     f"allowed: {sorted(DEFAULT_REWARD_WEIGHTS)}"
                 )
             for k, w in self.reward_weights.items():
-                if not math.isfinite(w):
+                if not (_is_number(w) and math.isfinite(w)):
                     raise ValueError(f"reward_weights[{k!r}] must be finite, got {w!r}")
         self._check_tasks()
         object.__setattr__(self, "extras", {"disturbances": resolve_disturbances(self)})
@@ -273,7 +276,7 @@ def resolve_disturbances(config: EnvConfig) -> Disturbances:
     d = dataclasses.replace(base, **changes)
     _in_range("param_spread", d.param_spread, 0.0, 0.5)
     _in_range("odometry_scale_error", d.odometry_scale_error, 0.0, 0.2)
-    if not isinstance(d.latency_steps, int) or not 0 <= d.latency_steps <= 10:
+    if not _is_int(d.latency_steps) or not 0 <= d.latency_steps <= 10:
         raise ValueError(f"latency_steps must be an int in [0, 10], got {d.latency_steps!r}")
     if d.battery_voltage is not None:
         if d.battery_voltage is False:
@@ -315,21 +318,29 @@ def _one_of(name: str, value: Any, allowed: Sequence[str]) -> None:
         raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
 def _in_range(name: str, value: Any, low: float, high: float) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    ok = _is_number(value) and math.isfinite(value)
     if not (ok and low <= value <= high):
         raise ValueError(f"{name} must be a finite number in [{low}, {high}], got {value!r}")
 
 
 def _as_range(value: Any) -> tuple[float, float]:
-    if isinstance(value, (int, float)):
+    if _is_number(value):
         return float(value), float(value)
     lo, hi = value
     return float(lo), float(hi)
 
 
 def _range_or_number(name: str, value: Any, low: float, high: float) -> None:
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
+    if _is_number(value):
         _in_range(name, value, low, high)
         return
     try:

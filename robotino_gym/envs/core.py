@@ -151,7 +151,13 @@ def total_reward(terms: dict[str, NDArray], weights: dict[str, float]) -> NDArra
 
 def check_action(action: object, shape: tuple[int, ...]) -> NDArray[np.float64]:
     """Validate an action: right shape, finite; finite values outside [-1, 1] are clipped."""
-    a = np.asarray(action, dtype=float)
+    try:
+        a = np.asarray(action)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"action must be an array of real numbers, got {action!r}") from exc
+    if a.dtype.kind not in "biuf":
+        raise ValueError(f"action must hold real numbers, got dtype {a.dtype} ({action!r})")
+    a = a.astype(float)
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape}, got {a.shape}")
     if not np.all(np.isfinite(a)):

@@ -19,6 +19,7 @@ Seeding: ``reset(seed=s)`` gives sub-env ``i`` the generator ``default_rng(s + i
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -96,15 +97,15 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
 
         Options: ``reset_mask`` (bool array), ``track`` (name or index of a track source).
         """
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(f"options must be a mapping (dict) or None, got {options!r}")
         options = dict(options or {})
         unknown = sorted(set(options) - {"reset_mask", "track"})
         if unknown:
             raise ValueError(f"unknown reset options {unknown}; allowed: ['reset_mask', 'track']")
         n = self.num_envs
         if seed is not None:
-            seeds = [seed + i for i in range(n)] if isinstance(seed, int) else list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"seed must be an int or a list of {n} seeds, got {seed!r}")
+            seeds = _seeds(seed, n)
             self.core.seed(seeds)
             self._np_random_seed = seeds[0]
         elif not self._started:
@@ -112,6 +113,11 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         mask = np.asarray(options.get("reset_mask", np.ones(n, dtype=bool)), dtype=bool)
         if mask.shape != (n,):
             raise ValueError(f"reset_mask must have shape ({n},), got {mask.shape}")
+        if not self._started and not mask.all():
+            raise ValueError(
+                "reset_mask: the first reset must reset every sub-env (all True), got "
+                f"{mask.tolist()}"
+            )
         self.core.reset(mask, track=options.get("track"))
         self._started = True
         return self.core.observe(), self._infos()
@@ -158,6 +164,25 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
             infos[k] = v
             infos[f"_{k}"] = every
         return infos
+
+
+def _seeds(seed: Any, n: int) -> list[int | None]:
+    """Per-sub-env seeds from an int (``seed + i``) or a list of ``n`` ints or ``None``."""
+
+    def valid(s: Any) -> bool:
+        return isinstance(s, int) and not isinstance(s, bool) and s >= 0  # as Gymnasium
+
+    if valid(seed):
+        return [int(seed) + i for i in range(n)]
+    if (
+        isinstance(seed, (list, tuple))
+        and len(seed) == n
+        and all(s is None or valid(s) for s in seed)
+    ):
+        return [None if s is None else int(s) for s in seed]
+    raise ValueError(
+        f"seed must be a non-negative Python int or a list of {n} of them (or None), got {seed!r}"
+    )
 
 
 class SplineTrackingVectorEnv(RobotinoVectorEnv):

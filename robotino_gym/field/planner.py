@@ -50,6 +50,7 @@ FieldLike = Field | LLSFField
 ARC_SIDES = 8  # sides of the polygon circumscribing the disk of radius R, multiple of 4
 SAMPLE_SPACING = 0.01  # [m], spline samples for the obstacle check (chord length / piece)
 MAX_REFINEMENTS = 8  # rounds of midpoint insertion before giving up
+GEOMETRY_TOLERANCE = 1e-9  # [m], below this a distance short of its bound is rounding
 CHORD_RATIO = 2.0  # longest allowed ratio of neighbouring waypoint spacings, see _grade
 _TOL = 1e-9  # [m], geometric tolerance of the edge and node tests
 
@@ -303,7 +304,7 @@ def _spline_faults(
         reversed_ = np.minimum(bad_k.astype(np.intp), n - 1)
     d, index = field_.clearance(samples)
     worst = int(np.argmin(d))
-    faults = np.unique(np.concatenate((piece[d < bound], reversed_)))
+    faults = np.unique(np.concatenate((piece[d < bound - GEOMETRY_TOLERANCE], reversed_)))
     return faults, float(d[worst]), field_.obstacle_names[int(index[worst])]
 
 
@@ -319,8 +320,8 @@ def _refine(
         split = np.unique(np.clip(np.concatenate((faults - 1, faults, faults + 1)), 0, len(wp) - 2))
         wp = _grade(np.insert(wp, split + 1, 0.5 * (wp[split] + wp[split + 1]), axis=0))
     fault = (
-        f"passes {least:.3f} m from {nearest} (allowed >= {bound:.3f} m)"
-        if least < bound
+        f"passes {least:.9f} m from {nearest} (allowed >= {bound:.9f} m)"
+        if least < bound - GEOMETRY_TOLERANCE
         else "turns back on itself (a cusp)"
     )
     raise ValueError(
@@ -366,6 +367,13 @@ def plan(
         Start or goal outside the field or within ``robot_radius + clearance`` of an obstacle
         (named), goal unreachable, or a spline that cannot be made clear.
     """
+    for name, value in (
+        ("clearance", clearance),
+        ("robot_radius", robot_radius),
+        ("spline_margin", spline_margin),
+    ):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ValueError(f"{name} must be a number, got {value!r}")
     if not (np.isfinite(clearance) and 0.0 <= clearance <= 0.5):
         raise ValueError(f"clearance must be in [0, 0.5] m, got {clearance}")
     if not (np.isfinite(robot_radius) and robot_radius > 0.0):

@@ -40,8 +40,15 @@ def _is_real(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
+def _finite(value: numbers.Real) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int too large for a float
+        return False
+
+
 def _positive(where: str, key: str, value: Any, unit: str) -> float:
-    if not _is_real(value) or not math.isfinite(value) or value <= 0.0:
+    if not _is_real(value) or not _finite(value) or value <= 0.0:
         raise ValueError(f"{where}: {key} must be a finite number > 0 {unit}, got {value!r}")
     return float(value)
 
@@ -61,7 +68,7 @@ def _waypoints(where: str, value: Any, side: float | None) -> tuple[tuple[float,
             p = p.tolist()
         if not (isinstance(p, (list, tuple)) and len(p) == 2 and all(_is_real(c) for c in p)):
             raise ValueError(f"{where}: waypoints[{j}] must be a pair [x, y] of numbers, got {p!r}")
-        if not all(math.isfinite(c) for c in p):
+        if not all(_finite(c) for c in p):
             raise ValueError(f"{where}: waypoints[{j}] must be finite, got {list(p)!r}")
         if side is not None and not all(0.0 <= c <= side for c in p):
             raise ValueError(
@@ -189,8 +196,12 @@ def load_tracks(
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ValueError(f"track file {str(path)!r} cannot be read: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"track file {str(path)!r} is not UTF-8 text: {exc.reason}") from exc
     try:
-        data = json.loads(text, parse_constant=_reject_constant)
+        # NaN and Infinity are not JSON; they are read as floats so that the validation below
+        # names the track and the key that holds them
+        data = json.loads(text, parse_constant=float)
     except json.JSONDecodeError as exc:
         raise ValueError(
             f"track file {str(path)!r} is not valid JSON: {exc.msg} at line {exc.lineno} "
@@ -199,11 +210,6 @@ def load_tracks(
     except ValueError as exc:
         raise ValueError(f"track file {str(path)!r}: {exc}") from exc
     return _parse(data, str(path), side)
-
-
-def _reject_constant(name: str) -> float:
-    # JSON has no NaN or Infinity; Python's json module accepts them unless told otherwise.
-    raise ValueError(f"{name} is not allowed, every number must be finite")
 
 
 def example_tracks() -> list[Track]:

@@ -32,6 +32,8 @@ def _last3(name: str, a: ArrayLike) -> NDArray[np.float64]:
     a = np.asarray(a, dtype=float)
     if a.ndim == 0 or a.shape[-1] != 3:
         raise ValueError(f"{name} must have shape (..., 3), got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got NaN or inf in {name}")
     return a
 
 

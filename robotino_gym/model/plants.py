@@ -79,6 +79,8 @@ def _check_state(state: ArrayLike, size: int) -> NDArray[np.float64]:
     s = np.asarray(state, dtype=float)
     if s.ndim == 0 or s.shape[-1] != size:
         raise ValueError(f"state must have shape (..., {size}), got shape {s.shape}")
+    if not np.all(np.isfinite(s)):
+        raise ValueError("state must be finite, got NaN or inf in state")
     return s
 
 
@@ -215,10 +217,10 @@ class _PlantBase:
         parts = [pose, twist, np.zeros((*shape, 3)), *self._extras(twist)]
         return np.concatenate(parts, axis=-1)
 
-    def _prepare(self, state, command, dt):
+    def _prepare(self, state, command, dt, name="command"):
         dt = _check_dt(dt)
         s = _check_state(state, self.state_size)
-        cmd = _check_vec3("command", command)
+        cmd = _check_vec3(name, command)
         shape = np.broadcast_shapes(s.shape[:-1], cmd.shape[:-1], self.params.batch_shape)
         return np.broadcast_to(s, (*shape, s.shape[-1])), np.broadcast_to(cmd, (*shape, 3)), dt
 
@@ -414,7 +416,7 @@ class MotorPlant(_PlantBase):
         Voltages are in volts of the nominal supply (PWM duty cycle), scaled to the battery
         and clipped to it like the controller's; the controller state is left unchanged.
         """
-        s, volts, dt = self._prepare(state, voltage, dt)
+        s, volts, dt = self._prepare(state, voltage, dt, name="voltage")
         return self._simulate(s, dt, voltage=volts)
 
     # -- integration --

@@ -397,14 +397,15 @@ def _run_one(
     obs, info = env.reset(seed=seed, options=options)
     samples = [_sample(info)]
     state, first = None, True
-    steps = 0
+    steps, episode_return = 0, 0.0
     while True:
         action, state = predictor.predict(
             obs, state=state, episode_start=np.array([first]), deterministic=True
         )
         first = False
-        obs, _, terminated, truncated, info = env.step(action)
+        obs, reward, terminated, truncated, info = env.step(action)
         steps += 1
+        episode_return += float(reward)
         samples.append(_sample(info))
         if terminated or truncated:
             break
@@ -415,6 +416,7 @@ def _run_one(
     record["success"] = bool(info["is_success"])
     geometry = _episode_geometry(env, info["task"])
     record.update(_estimate_metrics(geometry, samples))
+    record["reward"] = episode_return  # the env's return (weighted reward terms)
     record["steps"] = steps
     record["wall_time_s"] = round(time.perf_counter() - start, 4)
     if record_path:

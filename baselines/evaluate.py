@@ -36,7 +36,6 @@ import os
 import pickle
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -52,6 +51,7 @@ from baselines.policy import CascadePolicy, robotino_base
 from robotino_gym._optional import require
 from robotino_gym.envs.config import DISTURBANCE_ITEMS, NONE, PLANTS, REALISTIC
 from robotino_gym.field import example_tracks, load_tracks, thesis_tracks
+from robotino_gym.io import atomic_write_json
 from robotino_gym.metrics import METRIC_UNITS
 
 log = logging.getLogger("baselines.evaluate")
@@ -128,7 +128,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Args:
         description=(__doc__ or "").split("\nReusable functions")[0].replace("``", ""),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    docs = _field_docs(Args)
+    docs = field_docs(Args)
     for f in dataclasses.fields(Args):
         flag = "--" + f.name.replace("_", "-")
         default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
@@ -162,7 +162,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Args:
     return args
 
 
-def _field_docs(cls: type) -> dict[str, str]:
+def field_docs(cls: type) -> dict[str, str]:
     """Attribute docstrings (the string literal after each field) of a dataclass."""
     import ast
     import inspect
@@ -553,22 +553,8 @@ def read_records(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
 
 
 def write_json_atomic(path: str | os.PathLike[str], data: Any) -> Path:
-    """Write JSON to a temporary file in the same folder, sync it, then rename over ``path``."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(data, f, indent=1, allow_nan=False)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return p
+    """Write the summary JSON atomically (:func:`robotino_gym.io.atomic_write_json`)."""
+    return atomic_write_json(path, data)
 
 
 # ============================================================================ statistics
@@ -620,7 +606,7 @@ def overall(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 
 # ============================================================================ main
-def _track_source(spec: str) -> tuple[Any, list[str | None]]:
+def track_source(spec: str) -> tuple[Any, list[str | None]]:
     """``tasks`` for the env and the track names of a ``--tracks`` value."""
     if spec == "examples":
         return "examples", [t.name for t in example_tracks()]
@@ -706,7 +692,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     begin = time.perf_counter()
     env_id = env_id_of(args.env)
     tracks_spec = args.tracks or ("thesis" if args.ablation else "examples")
-    tasks, names = _track_source(tracks_spec)
+    tasks, names = track_source(tracks_spec)
     try:
         extra = json.loads(args.env_kwargs)
     except json.JSONDecodeError as exc:

@@ -39,7 +39,6 @@ import os
 import platform
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
@@ -51,6 +50,7 @@ import numpy as np
 
 import robotino_gym  # registers the environments
 from benchmarks import plan_task
+from robotino_gym.io import atomic_write_json
 
 ENV_ID = "robotino_gym/SplineTracking-v0"
 CARTPOLE_ID = "CartPole-v1"
@@ -711,20 +711,8 @@ def table(r: dict[str, Any]) -> str:
 
 
 def write_json(path: str | os.PathLike, results: dict[str, Any]) -> None:
-    """Write ``results`` to ``path`` atomically (temporary file in the same folder, renamed)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(results, f, indent=2, allow_nan=False)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write ``results`` to ``path`` atomically (:func:`robotino_gym.io.atomic_write_json`)."""
+    atomic_write_json(path, results, indent=2)
 
 
 def parse_args(argv: list[str] | None = None) -> Args:

@@ -191,7 +191,7 @@ def test_ablation_switches_one_item_at_a_time():
 
 
 def test_args_all_have_help_and_defaults():
-    docs = evaluate._field_docs(evaluate.Args)
+    docs = evaluate.field_docs(evaluate.Args)
     assert set(docs) == {f for f in evaluate.Args.__dataclass_fields__}
     args = evaluate.parse_args([])
     assert args.policy == ["baseline"] and args.tracks is None and args.out == "results"

@@ -149,7 +149,7 @@ def test_help_documents_every_option() -> None:
         "resume", "eval-freq", "eval-episodes", "checkpoint-freq", "hyperparams",
     ):  # fmt: skip
         assert f"--{name}" in text
-    docs = tt._field_docs(tt.Args)
+    docs = tt.field_docs(tt.Args)
     assert set(docs) == {f for f in tt.Args.__dataclass_fields__}
     assert all(docs.values())
 

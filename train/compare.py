@@ -29,9 +29,9 @@ from typing import Any
 import numpy as np
 
 from baselines import report
-from baselines.evaluate import ESTIMATE_METRICS, run_episodes, summarise
+from baselines.evaluate import ESTIMATE_METRICS, run_episodes, summarise, track_source
 from robotino_gym._optional import require
-from robotino_gym.field import example_tracks, load_tracks, thesis_tracks
+from robotino_gym.io import atomic_write_text
 from robotino_gym.metrics import METRIC_UNITS, cvar
 from train.train import (
     BEST_MODEL,
@@ -39,7 +39,6 @@ from train.train import (
     META_FILE,
     RunConfig,
     _write_json,
-    _write_text,
     build_parser,
     git_info,
     resolved_disturbances,
@@ -223,20 +222,6 @@ def matching_baseline(agent: Policy, baselines: Sequence[Policy]) -> Policy:
 
 
 # ---------------------------------------------------------------------------- episodes
-def track_source(spec: str) -> tuple[Any, list[str]]:
-    """``(tasks, track names)`` of a ``--tracks`` value (``llsf``: ``[None]``, random tasks)."""
-    if spec == "examples":
-        return "examples", [t.name for t in example_tracks()]
-    if spec == "thesis":
-        return "thesis", [t.name for t in thesis_tracks()]
-    if spec == "llsf":
-        return "llsf", [None]
-    path = Path(spec)
-    if not path.is_file():
-        raise ValueError(f"tracks must be examples, thesis, llsf or a track file, got {spec!r}")
-    return str(path.resolve()), [t.name for t in load_tracks(path)]
-
-
 def run_policy(
     policy: Policy,
     tracks: Sequence[str],
@@ -522,7 +507,7 @@ def compare(args: Args) -> dict[str, Any]:
         "conditions": conditions,
     }
     _write_json(out / "comparison.json", result)
-    _write_text(out / "comparison.md", markdown(result))
+    atomic_write_text(out / "comparison.md", markdown(result))
     return result
 
 

@@ -44,15 +44,12 @@ import ast
 import copy
 import dataclasses
 import functools
-import inspect
-import itertools
 import json
 import os
 import platform
 import re
 import subprocess
 import sys
-import textwrap
 import time
 import types
 import warnings
@@ -88,10 +85,11 @@ from stable_baselines3.common.vec_env import (
 )
 
 import robotino_gym
-from baselines.evaluate import VECNORMALIZE_FILE, NormalizedPolicy, run_episodes
+from baselines.evaluate import VECNORMALIZE_FILE, NormalizedPolicy, field_docs, run_episodes
 from baselines.policy import CascadePolicy
 from robotino_gym.envs import EnvConfig
 from robotino_gym.envs.sb3 import make_sb3_vec_env
+from robotino_gym.io import atomic_write_text
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3}
 ENV_PREFIX = "robotino_gym/"
@@ -166,22 +164,6 @@ class Args:
 SESSION_ARGS = ("progress_bar", "verbose", "device", "torch_threads", "vec_env")
 
 
-def _field_docs(cls: type) -> dict[str, str]:
-    """The docstring written under each field of a dataclass."""
-    body = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0].body
-    docs = {}
-    for node, after in itertools.pairwise(body):
-        if (
-            isinstance(node, ast.AnnAssign)
-            and isinstance(node.target, ast.Name)
-            and isinstance(after, ast.Expr)
-            and isinstance(after.value, ast.Constant)
-            and isinstance(after.value.value, str)
-        ):
-            docs[node.target.id] = " ".join(after.value.value.split())
-    return docs
-
-
 def _json_object(text: str) -> dict:
     try:
         value = json.loads(text)
@@ -199,7 +181,7 @@ def build_parser(cls: type = Args, prog: str = "python -m train.train") -> argpa
         description=cls.__doc__,
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    docs = _field_docs(cls)
+    docs = field_docs(cls)
     hints = get_type_hints(cls)
     for f in dataclasses.fields(cls):
         hint = hints[f.name]
@@ -420,7 +402,7 @@ class RunConfig:
         return _normalize_kwargs(self.hyperparams.get("normalize", False), None) is not None
 
     def save(self, run_dir: Path) -> None:
-        _write_text(
+        atomic_write_text(
             run_dir / CONFIG_FILE, yaml.safe_dump(dataclasses.asdict(self), sort_keys=False)
         )
 
@@ -475,14 +457,8 @@ def make_vec(
 
 
 # ---------------------------------------------------------------------------- run folder
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _write_json(path: Path, data: Any) -> None:
-    _write_text(path, json.dumps(data, indent=2, default=_jsonable) + "\n")
+    atomic_write_text(path, json.dumps(data, indent=2, default=_jsonable) + "\n")
 
 
 def _jsonable(value: Any) -> Any:
@@ -838,7 +814,7 @@ def _resume_history(run_dir: Path, steps: int) -> list[dict[str, Any]]:
             continue
         if line["timesteps"] <= steps:
             lines.append(line)
-    _write_text(path, "".join(json.dumps(line) + "\n" for line in lines))
+    atomic_write_text(path, "".join(json.dumps(line) + "\n" for line in lines))
     return lines
 
 

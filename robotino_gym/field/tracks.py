@@ -16,7 +16,6 @@ import json
 import math
 import numbers
 import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from importlib import resources
@@ -28,6 +27,7 @@ from numpy.typing import NDArray
 
 from robotino_gym.field.llsf import ROBOT_RADIUS, Field, LLSFField
 from robotino_gym.field.planner import spline_points
+from robotino_gym.io import atomic_write_json
 
 __all__ = ["Track", "check_track", "example_tracks", "load_tracks", "save_tracks"]
 
@@ -244,18 +244,7 @@ def save_tracks(tracks: Iterable[Track], path: str | os.PathLike[str]) -> None:
     names = [t.name for t in tracks]
     if len(set(names)) != len(names):
         raise ValueError(f"tracks: names must be unique, got {names}")
-    path = Path(path)
-    text = json.dumps({"tracks": [t.to_dict() for t in tracks]}, indent=1) + "\n"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_json(path, {"tracks": [t.to_dict() for t in tracks]})
 
 
 def check_track(

@@ -1,0 +1,39 @@
+"""Crash-safe file writing: a result file is either its old or its new content, never half."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
+    """Write ``text`` to a temporary file beside ``path``, sync it, then rename it over ``path``.
+
+    The folder is created if needed; the file gets mode 0644. Returns the path.
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p
+
+
+def atomic_write_json(path: str | os.PathLike[str], data: Any, **dumps: Any) -> Path:
+    """:func:`atomic_write_text` of ``json.dumps(data, indent=1, allow_nan=False, **dumps)``.
+
+    NaN or inf in ``data`` raise ``ValueError`` (they are not JSON) before anything is written.
+    """
+    options = {"indent": 1, "allow_nan": False, **dumps}
+    return atomic_write_text(path, json.dumps(data, **options) + "\n")

@@ -19,6 +19,7 @@ import contextlib
 import itertools
 import json
 import math
+import re
 import signal
 import time
 
@@ -365,9 +366,14 @@ def test_planned_paths_are_collision_free_on_random_layouts(layout, start, goal,
     try:
         with bounded():
             path = plan(field, start, goal, clearance)
-    except ValueError as exc:  # boxed in: a clear refusal is the only other outcome
-        assert "unreachable" in str(exc), str(exc)
-        event("unreachable")
+    except ValueError as exc:
+        # boxed in, or an endpoint in the lee of a corner (the shortest path reverses there):
+        # clear refusals are the only other outcomes, and a reversal must be real
+        reversal = re.search(r"reverses by (\d+) deg", str(exc))
+        assert "unreachable" in str(exc) or reversal, str(exc)
+        if reversal:
+            assert int(reversal.group(1)) > 150, str(exc)
+        event("unreachable" if reversal is None else "reverses")
         return
     event("planned")
     poly = path.polyline

@@ -423,3 +423,10 @@ def test_timings():
     evaluate = min(timeit.repeat(lambda: path.heading(s), number=200, repeat=25)) / 200
     assert build < 1e-3
     assert evaluate < 1e-4
+
+
+def test_reversal_whose_stop_falls_on_a_table_sample_is_a_cusp():
+    # up and straight back down: the spline stops at k = 1, exactly on a table sample, with a
+    # speed of 1e-161 rather than 0 (found by the property test above)
+    with pytest.raises(ValueError, match="cusp"):
+        SplinePath(np.array([[4.50752287e-161, 0.0], [0.0, 1.0], [0.0, 0.0]]))

@@ -50,6 +50,7 @@ FieldLike = Field | LLSFField
 ARC_SIDES = 8  # sides of the polygon circumscribing the disk of radius R, multiple of 4
 SAMPLE_SPACING = 0.01  # [m], spline samples for the obstacle check (chord length / piece)
 MAX_REFINEMENTS = 8  # rounds of midpoint insertion before giving up
+REVERSAL_DEG = 150.0  # [deg], a turn of the shortest path that a spline cannot follow
 GEOMETRY_TOLERANCE = 1e-9  # [m], below this a distance short of its bound is rounding
 CHORD_RATIO = 2.0  # longest allowed ratio of neighbouring waypoint spacings, see _grade
 _TOL = 1e-9  # [m], geometric tolerance of the edge and node tests
@@ -319,16 +320,37 @@ def _refine(
         # Split the faulty pieces and their neighbours, then grade again.
         split = np.unique(np.clip(np.concatenate((faults - 1, faults, faults + 1)), 0, len(wp) - 2))
         wp = _grade(np.insert(wp, split + 1, 0.5 * (wp[split] + wp[split + 1]), axis=0))
-    fault = (
-        f"passes {least:.9f} m from {nearest} (allowed >= {bound:.9f} m)"
-        if least < bound - GEOMETRY_TOLERANCE
-        else "turns back on itself (a cusp)"
-    )
+    if least < bound - GEOMETRY_TOLERANCE:
+        fault = f"passes {least:.9f} m from {nearest} (allowed >= {bound:.9f} m)"
+    else:
+        fault = "turns back on itself (a cusp)"
+        turn, where = _sharpest_turn(polyline)
+        if turn > REVERSAL_DEG:
+            # e.g. a goal in the lee of a machine's corner: the shortest path passes the goal
+            # and comes back, which no smooth path through these waypoints can follow
+            raise ValueError(
+                f"the shortest path from ({polyline[0, 0]:.3f}, {polyline[0, 1]:.3f}) to "
+                f"({polyline[-1, 0]:.3f}, {polyline[-1, 1]:.3f}) reverses by {turn:.0f} deg at "
+                f"({where[0]:.3f}, {where[1]:.3f}), so its spline turns back on itself; move "
+                "the start or goal away from the obstacle's corner or lower the clearance"
+            )
     raise ValueError(
         f"the spline through the path from ({polyline[0, 0]:.3f}, {polyline[0, 1]:.3f}) to "
         f"({polyline[-1, 0]:.3f}, {polyline[-1, 1]:.3f}) still {fault} after "
         f"{MAX_REFINEMENTS} refinements; raise the clearance"
     )
+
+
+def _sharpest_turn(polyline: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
+    """The largest change of direction at an inner vertex [deg], and that vertex."""
+    if len(polyline) < 3:
+        return 0.0, polyline[0]
+    d = np.diff(polyline, axis=0)
+    a, b = d[:-1], d[1:]
+    cos = np.einsum("ni,ni->n", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+    turns = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    k = int(np.argmax(turns))
+    return float(turns[k]), polyline[k + 1]
 
 
 def plan(

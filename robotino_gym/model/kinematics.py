@@ -28,7 +28,8 @@ def _params(params: RobotinoParams | None) -> RobotinoParams:
     return _DEFAULT if params is None else params
 
 
-def _last3(name: str, a: ArrayLike) -> NDArray[np.float64]:
+def check_vec3(name: str, a: ArrayLike) -> NDArray[np.float64]:
+    """``a`` as a float array of shape ``(..., 3)``, all finite; else ``ValueError`` naming it."""
     a = np.asarray(a, dtype=float)
     if a.ndim == 0 or a.shape[-1] != 3:
         raise ValueError(f"{name} must have shape (..., 3), got shape {a.shape}")
@@ -120,7 +121,7 @@ def wrap_angle(a: ArrayLike) -> NDArray[np.float64]:
 
 def wheel_speeds(twist: ArrayLike, params: RobotinoParams | None = None) -> NDArray[np.float64]:
     """Wheel surface speeds ``q = T (u, v, w)`` [m/s], shape ``(..., 3)`` (2.11)."""
-    xi = _last3("twist", twist)
+    xi = check_vec3("twist", twist)
     u, v, w = xi[..., 0], xi[..., 1], xi[..., 2]
     lw = _params(params).wheel_distance * w
     return _stack([-_S3 / 2 * u + 0.5 * v + lw, -v + lw, _S3 / 2 * u + 0.5 * v + lw])
@@ -130,7 +131,7 @@ def body_twist(
     wheel_speeds: ArrayLike, params: RobotinoParams | None = None
 ) -> NDArray[np.float64]:
     """Body twist ``(u, v, w) = T^-1 q`` from wheel surface speeds [m/s], shape ``(..., 3)``."""
-    q = _last3("wheel_speeds", wheel_speeds)
+    q = check_vec3("wheel_speeds", wheel_speeds)
     q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2]
     total = q1 + q2 + q3
     w = total / (3.0 * _params(params).wheel_distance)
@@ -153,7 +154,7 @@ def twist_from_motor_speeds(
 ) -> NDArray[np.float64]:
     """Body twist from motor-shaft speeds [rad/s], the inverse of :func:`motor_speeds`."""
     p = _params(params)
-    q = _last3("omega", omega) * _col(p.wheel_radius / p.gear_ratio)
+    q = check_vec3("omega", omega) * _col(p.wheel_radius / p.gear_ratio)
     return body_twist(q, p)
 
 
@@ -165,8 +166,8 @@ def integrate_pose(pose: ArrayLike, twist: ArrayLike, dt: ArrayLike) -> NDArray[
     ``(u + i v) dt e^{i (phi + w dt / 2)} sinc(w dt / 2)``; safe as ``w -> 0``.
     The heading is not wrapped (it stays continuous).
     """
-    pose = _last3("pose", pose)
-    xi = _last3("twist", twist)
+    pose = check_vec3("pose", pose)
+    xi = check_vec3("twist", twist)
     dphi = xi[..., 2] * dt
     half = 0.5 * dphi
     heading = pose[..., 2] + half

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robotino_gym.model import kinematics
+from robotino_gym.model.kinematics import check_vec3
 from robotino_gym.model.params import RANDOMISED_FIELDS, RobotinoParams
 from robotino_gym.model.wheel_controller import (
     FIRMWARE_RATE,
@@ -64,15 +65,6 @@ def _check_dt(dt: float) -> float:
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive finite float (seconds), got {dt!r}")
     return float(dt)
-
-
-def _check_vec3(name: str, a: ArrayLike) -> NDArray[np.float64]:
-    a = np.asarray(a, dtype=float)
-    if a.ndim == 0 or a.shape[-1] != 3:
-        raise ValueError(f"{name} must have shape (..., 3), got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got non-finite values in {name}")
-    return a
 
 
 def _check_state(state: ArrayLike, size: int) -> NDArray[np.float64]:
@@ -175,8 +167,8 @@ def rigid_body_derivative(
     voltages ``U`` [V]; ``coulomb`` adds the motors' Coulomb torque (hard sign).
     """
     p = RobotinoParams() if params is None else params
-    xi = _check_vec3("twist", twist)
-    volts = _check_vec3("voltage", voltage)
+    xi = check_vec3("twist", twist)
+    volts = check_vec3("voltage", voltage)
     u, v, w = xi[..., 0], xi[..., 1], xi[..., 2]
     ll = p.wheel_distance
     f = [p.gamma * volts[..., j] for j in range(3)]
@@ -209,8 +201,8 @@ class _PlantBase:
 
         Encoder angles start at zero; plant extras start consistent with the twist.
         """
-        pose = _check_vec3("pose", pose)
-        twist = np.zeros(3) if twist is None else _check_vec3("twist", twist)
+        pose = check_vec3("pose", pose)
+        twist = np.zeros(3) if twist is None else check_vec3("twist", twist)
         shape = np.broadcast_shapes(pose.shape[:-1], twist.shape[:-1], self.params.batch_shape)
         pose = np.broadcast_to(pose, (*shape, 3))
         twist = np.broadcast_to(twist, (*shape, 3))
@@ -220,7 +212,7 @@ class _PlantBase:
     def _prepare(self, state, command, dt, name="command"):
         dt = _check_dt(dt)
         s = _check_state(state, self.state_size)
-        cmd = _check_vec3(name, command)
+        cmd = check_vec3(name, command)
         shape = np.broadcast_shapes(s.shape[:-1], cmd.shape[:-1], self.params.batch_shape)
         return np.broadcast_to(s, (*shape, s.shape[-1])), np.broadcast_to(cmd, (*shape, 3)), dt
 

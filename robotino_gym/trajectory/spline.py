@@ -239,7 +239,10 @@ class SplinePath:
         """Reject paths that stop and reverse: their heading is undefined there."""
         speed = _norm(tangents)
         turn = np.sum(tangents[1:] * tangents[:-1], axis=-1)
-        bad = np.flatnonzero((speed[1:] <= 0.0) | (turn <= 0.0))
+        # a stop: the speed vanishes against the path's typical speed (a sample that lands
+        # exactly on the turning point has a tiny but non-zero speed and a positive dot product)
+        stopped = speed[1:] <= 1e-9 * float(np.max(speed))
+        bad = np.flatnonzero(stopped | (turn <= 0.0))
         if bad.size:
             k = float(k_tab[bad[0] + 1])
             raise ValueError(

@@ -348,3 +348,12 @@ def test_thousand_random_episodes_finite_over_all_modes():
             done_here += int(np.sum(term | trunc))
         episodes += done_here
     assert episodes >= 1000
+
+
+@pytest.mark.parametrize(("env_id", "action", "n"), [(IDS[0], "twist", 3), (IDS[1], "residual", 4)])
+@pytest.mark.parametrize("k", [0, 5, 7])
+def test_observation_size_matches_the_docstring(env_id, action, n, k):
+    # the docstring: Box(-10, 10, (12 + 3 K + n,)); 27 + n with the default K = 5
+    env = make(env_id, action=action, preview_points=k)
+    assert env.observation_space.shape == (12 + 3 * k + n,)
+    assert env.action_space.shape == (n,)

@@ -155,14 +155,14 @@ _COMMON_DOC = """
 
     | action | n | meaning of ``a`` | scale |
     |---|---|---|---|
-    | ``"twist"`` (default) | 3 | body twist set-point ``(u, v, w)`` for the robot's speed controller | 1.0 m/s, 1.0 m/s, 7 rad/s (robot limits) |
+    | ``"twist"`` (default) | 3 | body twist set-point ``(u, v, w)`` for the robot's speed controller | 0.94 m/s, 0.94 m/s, 7.1 rad/s (nominal motor speed) |
     | ``"wheel_speed"`` | 3 | wheel surface speed set-points | the wheels' nominal speed |
     | ``"voltage"`` | 3 | motor voltages (``plant="motor"`` only) | 24 V |
-    | ``"residual"`` | 3 | correction added to the cascade controller's command (zero action = baseline) | ``residual_scale`` x robot limits |
+    | ``"residual"`` | 3 (4 in PathFollowing) | correction added to the cascade controller's command (zero action = baseline); in PathFollowing ``a[3]`` sets the reference clock's rate ``1 + time_warp a[3]`` | ``residual_scale`` x robot limits |
 
     ## Observation Space
 
-    ``Box(-10, 10, (21 + n,), float32)`` with the default ``preview_points=5`` (``6 + 3 K + 3 + n``
+    ``Box(-10, 10, (27 + n,), float32)`` with the default ``preview_points=5`` (``12 + 3 K + n``
     in general), clipped to its bounds. Everything is what the robot could measure: with
     disturbances on, poses and twists are the odometry estimate (with localisation fixes when
     enabled), not the truth. "Reference" is the time-indexed reference at the reference clock.

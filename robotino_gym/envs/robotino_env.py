@@ -185,7 +185,10 @@ _COMMON_DOC = """
     each reported in ``info["reward_terms"]``: ``tracking = -e / 0.02 m``, ``heading =
     -|e_phi| / 0.05 rad``, ``action_rate = -mean((a - a_prev)^2)``, ``progress = delta s / L``,
     ``time = -dt / planned_time``, ``success = 1`` and ``failure = -1`` on the ending step. The
-    reward uses true (not estimated) errors. Weights: ``reward_weights``.
+    reward uses true (not estimated) errors. Weights: ``reward_weights``. With the default
+    weights a whole episode's tracking cost (about 200 at the baseline's accuracy) exceeds the
+    failure term (10), so an agent that does not start from the baseline (``action="twist"``)
+    can learn to end episodes early: give it a heavier ``failure`` weight.
 
     ## Starting State
 

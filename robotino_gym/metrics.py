@@ -34,6 +34,10 @@ METRIC_UNITS: dict[str, str] = {
 }
 
 
+#: The running sums of :class:`MetricsAccumulator`.
+SUMS = ("steps", "sum_sq_path", "max_path", "sum_sq_tracking", "max_tracking", "sum_sq_heading")
+
+
 @dataclass
 class MetricsAccumulator:
     """Running sums of one episode's per-step errors (or of a batch of episodes).
@@ -61,9 +65,8 @@ class MetricsAccumulator:
     def reset(self, mask: ArrayLike | None = None) -> None:
         """Zero all sums, or only where ``mask`` is true."""
         where = np.ones(self.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        for name in ("steps", "sum_sq_path", "max_path", "sum_sq_tracking", "max_tracking"):
+        for name in SUMS:
             getattr(self, name)[where] = 0
-        self.sum_sq_heading[where] = 0.0
 
     def update(
         self, path_deviation: ArrayLike, tracking_error: ArrayLike, heading_error: ArrayLike

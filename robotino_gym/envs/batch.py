@@ -33,7 +33,7 @@ from robotino_gym.envs.config import (
     PATH_FOLLOWING_REWARD_WEIGHTS,
     EnvConfig,
 )
-from robotino_gym.envs.tables import PATH_SPACING, EpisodeTables
+from robotino_gym.envs.tables import EpisodeTables
 from robotino_gym.envs.tasks import Episode, TaskSource
 from robotino_gym.metrics import MetricsAccumulator
 from robotino_gym.model import RobotinoParams, body_twist, wrap_angle
@@ -50,7 +50,8 @@ from robotino_gym.model.plants import (
 )
 
 KINDS = ("tracking", "path")
-#: Half-width of the arc-length window in which the nearest path point is searched [m].
+#: Largest arc-length step of one Newton iteration of the nearest-point search [m]: the
+#: search follows the robot along its own branch of a self-crossing path.
 PROJECTION_WINDOW = 0.15
 
 
@@ -511,4 +512,4 @@ class BatchCore:
         }
 
 
-__all__ = ["KINDS", "PATH_SPACING", "BatchCore"]
+__all__ = ["KINDS", "BatchCore"]

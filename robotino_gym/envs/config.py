@@ -7,7 +7,7 @@ import math
 import numbers
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -178,7 +178,6 @@ class EnvConfig:
     """Weights of the reward terms (missing names keep the env's defaults)."""
     render_mode: str | None = None
     """``None``, ``"human"`` or ``"rgb_array"``."""
-    extras: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         _one_of("plant", self.plant, PLANTS)
@@ -230,7 +229,7 @@ class EnvConfig:
                 if not (_is_number(w) and math.isfinite(w)):
                     raise ValueError(f"reward_weights[{k!r}] must be finite, got {w!r}")
         self._check_tasks()
-        object.__setattr__(self, "extras", {"disturbances": resolve_disturbances(self)})
+        resolve_disturbances(self)  # validates the disturbance items
 
     def _check_tasks(self) -> None:
         t = self.tasks
@@ -253,12 +252,13 @@ class EnvConfig:
 
     @property
     def resolved_disturbances(self) -> Disturbances:
-        return self.extras["disturbances"]
+        """The disturbance preset with this config's per-item overrides applied."""
+        return resolve_disturbances(self)
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> EnvConfig:
         """Build a config from keyword arguments, rejecting unknown names."""
-        allowed = [f.name for f in dataclasses.fields(cls) if f.name != "extras"]
+        allowed = [f.name for f in dataclasses.fields(cls)]
         unknown = sorted(set(kwargs) - set(allowed))
         if unknown:
             raise ValueError(f"unknown config fields {unknown}; allowed: {allowed}")

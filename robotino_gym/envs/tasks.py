@@ -117,9 +117,12 @@ class TaskSource:
             items = list(tasks)
             if all(isinstance(t, Track) for t in items):
                 tracks = items
+            elif all(isinstance(t, Mapping) for t in items):
+                tracks = load_tracks({"tracks": items})
             else:
-                tracks = load_tracks(
-                    {"tracks": [t if isinstance(t, Mapping) else _track_dict(t) for t in items]}
+                raise ValueError(
+                    "tasks list items must be Track objects or mappings with name, waypoints, "
+                    f"v_max, a_max; got {sorted({type(t).__name__ for t in items})}"
                 )
         for track in tracks:
             check_track(track, self.field)
@@ -176,10 +179,3 @@ class TaskSource:
         raise ValueError(
             f"option 'track' must be an index or one of {self.track_names}, got {track!r}"
         )
-
-
-def _track_dict(track: Any) -> dict:
-    raise ValueError(
-        f"tasks list items must be Track objects or mappings with name, waypoints, v_max, a_max; "
-        f"got {type(track).__name__}"
-    )

@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from robotino_gym.trajectory.profiles import VelocityProfile
+from robotino_gym.trajectory.profiles import VelocityProfile, _positive
 from robotino_gym.trajectory.spline import SplinePath
 
 __all__ = ["ReferenceTrajectory", "TrajectorySample"]
@@ -103,12 +103,7 @@ class ReferenceTrajectory:
 
         The last sample thus rests at the goal (it equals the end if dt divides the duration).
         """
-        try:
-            step = float(dt)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"dt must be a positive finite number [s], got {dt!r}") from exc
-        if not (math.isfinite(step) and step > 0.0):
-            raise ValueError(f"dt must be a positive finite number [s], got {dt!r}")
+        step = _positive("dt", dt)
         count = math.ceil(self.duration / step * (1.0 - 1e-12)) + 1
         if count > _MAX_SAMPLES:
             raise ValueError(

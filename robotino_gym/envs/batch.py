@@ -338,6 +338,8 @@ class BatchCore:
         self.collision = collision
 
         error = tracking_error if self.kind == "tracking" else self.path_deviation
+        steps_left = np.maximum(np.ceil((self.time_limit - self.time) / dt - 1e-9), 0.0)
+        step_cost = core.step_cost_bound(self.weights, cfg.max_deviation, dt / duration)
         terms = core.reward_terms(
             error,
             heading_error,
@@ -347,6 +349,8 @@ class BatchCore:
             dt / duration,
             arrived,
             collision | deviated,
+            steps_left,
+            step_cost,
         )
         self.reward_terms = terms
         reward = core.total_reward(terms, self.weights)

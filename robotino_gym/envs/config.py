@@ -28,15 +28,22 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     "time": 0.0,
     "success": 10.0,
     "failure": 10.0,
+    "forfeit": 1.0,
 }
+#: PathFollowing's defaults. The progress term sums to its weight on every successful episode,
+#: whatever the speed; what it changes is *when* it is paid, which is what a discounted return
+#: (gamma 0.99, a horizon of about 2 s) sees. At 100 the baseline driven with its reference
+#: clock at 1.5 has a higher discounted return than at 1.0; at 20 it had a lower one, because
+#: the larger tracking cost of the faster clock outweighed the earlier progress.
 PATH_FOLLOWING_REWARD_WEIGHTS: dict[str, float] = {
     "tracking": 1.0,
     "heading": 0.2,
     "action_rate": 0.05,
-    "progress": 20.0,
+    "progress": 100.0,
     "time": 1.0,
     "success": 10.0,
     "failure": 10.0,
+    "forfeit": 1.0,
 }
 
 

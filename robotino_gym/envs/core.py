@@ -119,6 +119,8 @@ def reward_terms(
     time_fraction: float | NDArray,
     success: NDArray,
     failure: NDArray,
+    steps_left: NDArray | float = 0.0,
+    step_cost: NDArray | float = 0.0,
 ) -> dict[str, NDArray[np.float64]]:
     """Unweighted reward terms of one step (each ``(...,)``).
 
@@ -127,9 +129,12 @@ def reward_terms(
     ``-|e_phi| / HEADING_SCALE``; ``action_rate``: ``-mean((a - a_prev)^2)``; ``progress``: the
     fraction of the path length gained this step; ``time``: ``-dt / planned_time``; ``success``
     and ``failure``: 1 on the step that ends the episode that way, else 0 (failure enters with a
-    minus sign).
+    minus sign); ``forfeit``: on a failing step, minus ``steps_left * step_cost``, the cost of
+    the control steps left until the time limit at ``step_cost`` each (see
+    :func:`step_cost_bound`), else 0.
     """
     e = np.asarray(tracking_error, dtype=float)
+    failed = np.asarray(failure, dtype=bool)
     return {
         "tracking": -e / POSITION_SCALE,
         "heading": -np.abs(heading_error) / HEADING_SCALE,
@@ -137,8 +142,30 @@ def reward_terms(
         "progress": np.asarray(progress_delta, dtype=float),
         "time": -np.broadcast_to(np.asarray(time_fraction, dtype=float), e.shape).copy(),
         "success": np.asarray(success, dtype=float),
-        "failure": -np.asarray(failure, dtype=float),
+        "failure": -failed.astype(float),
+        "forfeit": np.where(failed, -np.asarray(steps_left, dtype=float) * step_cost, 0.0),
     }
+
+
+def step_cost_bound(
+    weights: dict[str, float], max_deviation: float, time_fraction: float | NDArray
+) -> NDArray[np.float64]:
+    """Largest weighted cost of one step whose tracking error is below ``max_deviation``.
+
+    The sum of the positive-weight cost terms at their bounds: tracking at ``max_deviation``,
+    heading at pi, action rate at 4 (actions lie in [-1, 1]) and the time term. Charging this for
+    every step left when an episode fails (the ``forfeit`` term at weight 1) makes failing never
+    pay against any policy that keeps its tracking error below ``max_deviation``: the per-step
+    costs it avoids are at most this bound, and the success and progress terms it gives up are
+    not negative.
+    """
+    bounds = {
+        "tracking": max_deviation / POSITION_SCALE,
+        "heading": np.pi / HEADING_SCALE,
+        "action_rate": 4.0,
+        "time": np.asarray(time_fraction, dtype=float),
+    }
+    return np.asarray(sum(max(weights[k], 0.0) * b for k, b in bounds.items()), dtype=float)
 
 
 def total_reward(terms: dict[str, NDArray], weights: dict[str, float]) -> NDArray[np.float64]:

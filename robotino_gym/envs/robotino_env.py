@@ -184,11 +184,15 @@ _COMMON_DOC = """
     ``r = sum_i w_i r_i`` over the named terms of :func:`robotino_gym.envs.core.reward_terms`,
     each reported in ``info["reward_terms"]``: ``tracking = -e / 0.02 m``, ``heading =
     -|e_phi| / 0.05 rad``, ``action_rate = -mean((a - a_prev)^2)``, ``progress = delta s / L``,
-    ``time = -dt / planned_time``, ``success = 1`` and ``failure = -1`` on the ending step. The
-    reward uses true (not estimated) errors. Weights: ``reward_weights``. With the default
-    weights a whole episode's tracking cost (about 200 at the baseline's accuracy) exceeds the
-    failure term (10), so an agent that does not start from the baseline (``action="twist"``)
-    can learn to end episodes early: give it a heavier ``failure`` weight.
+    ``time = -dt / planned_time``, ``success = 1`` and ``failure = -1`` on the ending step, and
+    ``forfeit``: on a failing step, minus the control steps left until the time limit times
+    :func:`robotino_gym.envs.core.step_cost_bound` (the largest cost a step with a tracking
+    error below ``max_deviation`` can have). With ``forfeit`` at weight 1 (the default) ending an
+    episode early by failing never returns more than a policy that keeps its error below
+    ``max_deviation``, so an agent that does not start from the baseline (``action="twist"``)
+    cannot learn to quit. The reward uses true (not estimated) errors. Weights:
+    ``reward_weights``; the defaults are ``DEFAULT_REWARD_WEIGHTS`` and, for PathFollowing,
+    ``PATH_FOLLOWING_REWARD_WEIGHTS`` (progress 100, time 1) in :mod:`robotino_gym.envs.config`.
 
     ## Starting State
 
@@ -213,7 +217,8 @@ _COMMON_DOC = """
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version; the ``forfeit`` term and PathFollowing's progress weight of 100
+      (from 20) were added before the first release.
 """
 
 

@@ -1,8 +1,14 @@
 # PPO hyperparameters for robotino_gym, in rl-baselines3-zoo's layout (one key per env id), so
 # `python -m rl_zoo3.train --algo ppo --env robotino_gym/SplineTracking-v0 --gym-packages
-# robotino_gym -conf train/configs/ppo.yml` reads them too (`env_kwargs` in the file needs an
-# rl_zoo3 with rl-baselines3-zoo PR #504; with an older one drop the key and pass
-# `--env-kwargs action:"'residual'"`). Not tried here: rl_zoo3 is not installed.
+# robotino_gym -conf train/configs/ppo.yml --eval-env-kwargs action:"'residual'"` reads them too.
+# Checked with rl_zoo3 2.9.2 (stable-baselines3 and sb3_contrib 2.9.2, gymnasium 1.4.0): every
+# entry of ppo.yml, sac.yml and td3.yml loads and trains, and `normalize`, `policy_kwargs` and the
+# `lin_*` schedules parse. `env_kwargs` in the file needs rl_zoo3 >= 2.8.0 (PR #504) and reaches
+# the training envs only, hence `--eval-env-kwargs` (without it rl_zoo3's evaluation env is in
+# twist mode: SplineTracking is evaluated with the wrong action, PathFollowing fails on the
+# observation shape). A command-line `--env-kwargs` replaces the file's `env_kwargs` instead of
+# merging, so repeat `action:"'residual'"` in it. Older rl_zoo3: drop the key and pass
+# `--env-kwargs action:"'residual'"`.
 #
 # Starting point: the residual set-up (the agent adds a bounded correction to the cascade
 # controller, so the zero action is the classical baseline). Plain twist control is the other:

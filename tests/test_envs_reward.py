@@ -1,0 +1,105 @@
+"""The reward: the forfeit term's bound, and that ending an episode early by failing never pays."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import robotino_gym
+from baselines.policy import CascadePolicy
+from robotino_gym.envs import core
+from robotino_gym.envs.config import DEFAULT_REWARD_WEIGHTS, PATH_FOLLOWING_REWARD_WEIGHTS
+
+COSTS = ("tracking", "heading", "action_rate", "time")
+unit = st.floats(-1.0, 1.0)
+
+
+@given(
+    weights=st.sampled_from([DEFAULT_REWARD_WEIGHTS, PATH_FOLLOWING_REWARD_WEIGHTS]),
+    max_deviation=st.floats(1e-3, 10.0),
+    fraction=st.floats(0.0, 1.0, exclude_min=True),
+    error=st.floats(0.0, 1.0, exclude_max=True),
+    heading=st.floats(-np.pi, np.pi),
+    action=st.lists(unit, min_size=4, max_size=4),
+    prev=st.lists(unit, min_size=4, max_size=4),
+)
+def test_no_surviving_step_costs_more_than_the_bound(
+    weights, max_deviation, fraction, error, heading, action, prev
+):
+    terms = core.reward_terms(
+        error * max_deviation, heading, np.array(action), np.array(prev), 0.0, fraction, False,
+        False,
+    )  # fmt: skip
+    cost = -sum(weights[k] * float(terms[k]) for k in COSTS)
+    bound = float(core.step_cost_bound(weights, max_deviation, fraction))
+    assert 0.0 <= cost <= bound * (1 + 1e-12)
+    assert terms["forfeit"] == 0.0 and terms["failure"] == 0.0
+
+
+def test_the_bound_is_reached_and_ignores_negative_weights():
+    w = dict(DEFAULT_REWARD_WEIGHTS, time=1.0)
+    terms = core.reward_terms(0.25, np.pi, np.ones(3), -np.ones(3), 0.0, 0.01, False, False)
+    cost = -sum(w[k] * float(terms[k]) for k in COSTS)
+    assert cost == pytest.approx(float(core.step_cost_bound(w, 0.25, 0.01)))
+    assert float(core.step_cost_bound(w, 0.25, 0.01)) == pytest.approx(
+        12.5 + 0.2 * 20 * np.pi + 0.2 + 0.01
+    )
+    assert float(core.step_cost_bound(dict(w, heading=-1.0), 0.25, 0.01)) == pytest.approx(12.71)
+
+
+def test_forfeit_charges_the_steps_left_on_failure_only():
+    terms = core.reward_terms(
+        np.zeros(3), np.zeros(3), np.zeros((3, 2)), np.zeros((3, 2)), 0.0, 0.1,
+        np.zeros(3, bool), np.array([True, False, True]), np.array([10.0, 10.0, 0.0]), 2.5,
+    )  # fmt: skip
+    np.testing.assert_array_equal(terms["forfeit"], [-25.0, 0.0, 0.0])
+    np.testing.assert_array_equal(terms["failure"], [-1.0, 0.0, -1.0])
+
+
+def veer(env):
+    """Full speed sideways: leaves the path within a second."""
+
+    def act(obs):
+        a = np.zeros(env.action_space.shape, dtype=np.float32)
+        a[1] = 1.0
+        return a
+
+    return act
+
+
+def episode(env, policy, seed):
+    obs, info = env.reset(seed=seed)
+    ret, state, steps = 0.0, None, 0
+    while True:
+        if isinstance(policy, CascadePolicy):
+            action, state = policy.predict(obs, state=state, episode_start=np.array([steps == 0]))
+        else:
+            action = policy(obs)
+        obs, reward, terminated, truncated, info = env.step(action)
+        ret, steps = ret + reward, steps + 1
+        if terminated or truncated:
+            return ret, steps, info
+
+
+@pytest.mark.parametrize("env_id", robotino_gym.ENV_IDS)
+def test_failing_early_never_pays(env_id):
+    """Leaving the path at once returns less than following it, with the default weights and
+    a plain twist action; the forfeit term is the steps left times the bound."""
+    env = gym.make(env_id, action="twist", tasks="examples", disturbances="realistic")
+    base = CascadePolicy.for_env(env)
+    for seed in range(3):
+        followed, _, info_followed = episode(env, base, seed)
+        assert info_followed["is_success"]
+        failed, steps, info = episode(env, veer(env), seed)
+        assert not info["is_success"] and info["reward_terms"]["failure"] == -1.0
+        assert failed < followed
+        cfg = env.unwrapped.config
+        planned = info["episode_metrics"]["planned_time_s"]
+        limit = cfg.time_limit_factor * planned + cfg.settle_time
+        left = np.ceil((limit - steps * cfg.dt) / cfg.dt - 1e-9)
+        weights = env.unwrapped.core.weights
+        bound = float(core.step_cost_bound(weights, cfg.max_deviation, cfg.dt / planned))
+        assert info["reward_terms"]["forfeit"] == pytest.approx(-left * bound, rel=1e-9)

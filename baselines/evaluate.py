@@ -65,6 +65,20 @@ THESIS_SETTINGS: dict[str, float] = {"dt": 0.02, "k_p": 8.0}
 DEFAULT_EPISODES = {"thesis": 10, "llsf": 20, "deterministic": 1, "random": 10}
 ALGOS = {"ppo": "PPO", "sac": "SAC", "td3": "TD3"}
 VECNORMALIZE_FILE = "vecnormalize.pkl"
+#: Training env settings stored beside a shipped model (see :func:`training_env_kwargs`).
+TRAINING_SETTINGS_FILE = "env_kwargs.json"
+#: EnvConfig fields that change what an action does or an observation means.
+ACTION_MEANING_FIELDS = (
+    "action",
+    "residual_scale",
+    "k_p",
+    "time_warp",
+    "dt",
+    "preview_points",
+    "preview_time",
+    "preview_distance",
+    "max_deviation",
+)
 RECORDS_FILE = "episodes.jsonl"
 #: Half-width of the arc-length window of the nearest-point search [m] (as the env's).
 SEARCH_WINDOW = 0.3
@@ -254,11 +268,54 @@ def load_policy(spec: str, env: Any, algo: str | None = None) -> Any:
             f"policy {spec!r} expects observations of shape {model.observation_space.shape}, "
             f"the env gives {expected}; evaluate it with the env settings it was trained on"
         )
+    check_training_settings(spec, env, training_env_kwargs(path))
     stats = path.with_name(VECNORMALIZE_FILE)
     if stats.is_file():
         with stats.open("rb") as f:
             return NormalizedPolicy(model, pickle.load(f))
     return model
+
+
+def training_env_kwargs(model_path: Path) -> dict[str, Any] | None:
+    """The env settings a model was trained with, if recorded beside it.
+
+    ``env_kwargs.json`` in the model's folder (as in ``train/pretrained/``), else the
+    ``env_kwargs`` of ``config.yml`` in the run folder above it (``best/`` and ``final/`` of a
+    ``train.train`` run); ``None`` when neither exists.
+    """
+    beside = model_path.with_name(TRAINING_SETTINGS_FILE)
+    if beside.is_file():
+        return dict(json.loads(beside.read_text()))
+    run_config = model_path.parent.parent / "config.yml"
+    if run_config.is_file():
+        yaml = require("yaml")
+        return dict(yaml.safe_load(run_config.read_text()).get("env_kwargs") or {})
+    return None
+
+
+def check_training_settings(spec: str, env: Any, trained: Mapping[str, Any] | None) -> None:
+    """Refuse to run a model in an env whose actions or observations mean something else.
+
+    The settings in :data:`ACTION_MEANING_FIELDS` change what an action does (or what an
+    observation component is) without changing the spaces' shapes, so a mismatch would not
+    otherwise be caught; fields the model's record does not name take the ``EnvConfig`` default.
+    """
+    config = getattr(env.unwrapped, "config", None)
+    if trained is None or config is None:
+        return
+    defaults = type(config)()
+    wrong = {
+        name: (trained.get(name, getattr(defaults, name)), getattr(config, name))
+        for name in ACTION_MEANING_FIELDS
+        if trained.get(name, getattr(defaults, name)) != getattr(config, name)
+    }
+    if wrong:
+        detail = ", ".join(f"{k}={t!r} (env: {e!r})" for k, (t, e) in wrong.items())
+        fix = json.dumps({k: t for k, (t, _) in wrong.items()})
+        raise ValueError(
+            f"policy {spec!r} was trained with {detail}; evaluate it in the same setting, "
+            f"e.g. --env-kwargs '{fix}'"
+        )
 
 
 def _predictor(policy: Any, env: Any, algo: str | None) -> Any:

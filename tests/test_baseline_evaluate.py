@@ -259,6 +259,17 @@ def test_load_sb3_model_with_vecnormalize(tmp_path):
         policy, "SplineTracking-v0", kwargs, ["lane_change"], 1, seed=0, progress=False
     )
     assert len(records) == 1 and records[0]["track"] == "lane_change"
+    # settings that change what an action means are checked against the model's record
+    (run / "env_kwargs.json").write_text(json.dumps({**kwargs, "time_warp": 1.0}))
+    with pytest.raises(ValueError, match=r"time_warp=1.0 \(env: 0.5\).*--env-kwargs"):
+        evaluate.load_policy(str(run / "model.zip"), env)
+    warped = gym.make("robotino_gym/SplineTracking-v0", **kwargs, time_warp=1.0)
+    assert isinstance(
+        evaluate.load_policy(str(run / "model.zip"), warped), evaluate.NormalizedPolicy
+    )
+    residual = gym.make("robotino_gym/SplineTracking-v0", **kwargs, action="residual")
+    with pytest.raises(ValueError, match=r"action='twist' \(env: 'residual'\)"):
+        evaluate.check_training_settings("m", residual, {**kwargs, "time_warp": 0.5})
     unnamed = tmp_path / "model.zip"
     unnamed.write_bytes(b"")
     with pytest.raises(ValueError, match="algo"):

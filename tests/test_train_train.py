@@ -224,7 +224,7 @@ def test_shipped_configs_cover_both_envs_in_zoo_layout() -> None:
         table = yaml.safe_load((tt.CONFIG_DIR / f"{algo}.yml").read_text())
         for env_id in ("robotino_gym/SplineTracking-v0", "robotino_gym/PathFollowing-v0"):
             entry = dict(table[env_id])
-            assert entry["env_kwargs"] == {"action": "residual"}
+            assert entry["env_kwargs"]["action"] == "residual"
             assert {"n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs"} <= set(entry)
             for key in ("n_envs", "n_timesteps", "env_kwargs"):
                 entry.pop(key)

@@ -260,6 +260,7 @@ def load_policy(spec: str, env: Any, algo: str | None = None) -> Any:
     algo = _guess_algo(path) if algo is None else algo.lower()
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {list(ALGOS)}, got {algo!r}")
+    check_training_settings(spec, env, training_env_kwargs(path))
     sb3 = require("stable_baselines3")
     model = getattr(sb3, ALGOS[algo]).load(str(path), device="cpu")
     expected = env.observation_space.shape
@@ -268,7 +269,6 @@ def load_policy(spec: str, env: Any, algo: str | None = None) -> Any:
             f"policy {spec!r} expects observations of shape {model.observation_space.shape}, "
             f"the env gives {expected}; evaluate it with the env settings it was trained on"
         )
-    check_training_settings(spec, env, training_env_kwargs(path))
     stats = path.with_name(VECNORMALIZE_FILE)
     if stats.is_file():
         with stats.open("rb") as f:
@@ -889,4 +889,7 @@ def _title(summary: Mapping[str, Any]) -> str:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except ValueError as exc:  # bad settings: the message, not a traceback
+        raise SystemExit(f"error: {exc}") from None

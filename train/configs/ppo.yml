@@ -39,8 +39,9 @@ robotino_gym/SplineTracking-v0:
   policy_kwargs: "dict(log_std_init=-2.0, net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"
 
 # PathFollowing: the reference clock may run from standstill to twice the planned speed
-# (time_warp 1.0; the env's default 0.5 allows 1.5x). On the 6 held-out tracks, training seed 0:
-# with 0.5 the agent arrived 14 % sooner after 3e6 steps, with 1.0 24 % sooner after 1.3e6.
+# (time_warp 1.0; the env's default 0.5 allows 1.5x). Training seed 0, on the 6 example and
+# thesis tracks: with 0.5 the agent arrived 12.3 % sooner after 3e6 steps, with 1.0 27.6 % sooner
+# after 2e6 (README, training results).
 robotino_gym/PathFollowing-v0:
   n_envs: 8
   n_timesteps: !!float 2e6

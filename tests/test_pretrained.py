@@ -13,29 +13,28 @@ pytest.importorskip("stable_baselines3")
 PRETRAINED = Path(__file__).resolve().parents[1] / "train" / "pretrained"
 
 
-def run(folder: str, env: str, policy: str, **kwargs) -> dict:
+def agent_and_baseline(folder: str, env: str) -> tuple[dict, dict]:
+    """One episode on lane_change each for the shipped agent and the baseline, both in the env
+    settings recorded beside the agent."""
     settings = json.loads((PRETRAINED / folder / "env_kwargs.json").read_text())
-    records = evaluate.run_episodes(
-        policy, env, {**settings, "tasks": "examples", **kwargs}, ["lane_change"], 1, seed=0,
-        progress=False,
-    )  # fmt: skip
-    return records[0]
+    kwargs = {**settings, "tasks": "examples"}
+    model = str(PRETRAINED / folder / "model.zip")
+    agent, base = (
+        evaluate.run_episodes(p, env, kwargs, ["lane_change"], 1, seed=0, progress=False)[0]
+        for p in (model, "baseline")
+    )
+    assert agent["success"] and base["success"]
+    return agent, base
 
 
 def test_path_following_agent_arrives_sooner_than_the_baseline_within_20_mm():
-    model = str(PRETRAINED / "ppo_residual_pathfollowing" / "model.zip")
-    agent = run("ppo_residual_pathfollowing", "PathFollowing-v0", model)
-    base = run("ppo_residual_pathfollowing", "PathFollowing-v0", "baseline")
-    assert agent["success"] and base["success"]
+    agent, base = agent_and_baseline("ppo_residual_pathfollowing", "PathFollowing-v0")
     assert agent["transport_time_s"] < 0.8 * base["transport_time_s"]
     assert agent["max_path_error_mm"] < 20.0
 
 
 def test_spline_tracking_agent_tracks_the_reference_closer_than_the_baseline():
-    model = str(PRETRAINED / "ppo_residual_splinetracking_realistic" / "model.zip")
-    agent = run("ppo_residual_splinetracking_realistic", "SplineTracking-v0", model)
-    base = run("ppo_residual_splinetracking_realistic", "SplineTracking-v0", "baseline")
-    assert agent["success"] and base["success"]
+    agent, base = agent_and_baseline("ppo_residual_splinetracking_realistic", "SplineTracking-v0")
     assert agent["rms_tracking_error_mm"] < 0.5 * base["rms_tracking_error_mm"]
     assert agent["max_path_error_mm"] < 10.0
 

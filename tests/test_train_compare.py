@@ -14,25 +14,16 @@ from robotino_gym.metrics import METRIC_UNITS, cvar
 from train import compare
 from train import train as tt
 
-SHORT_TRACK = {
-    "tracks": [
-        {
-            "name": "short_bend",
-            "waypoints": [[0.6, 1.12], [1.2, 1.05], [1.8, 1.2]],
-            "v_max": 0.5,
-            "a_max": 0.35,
-        }
-    ]
-}
 ENV_ID = "robotino_gym/SplineTracking-v0"
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[Path], Path]:
+def runs(
+    tmp_path_factory: pytest.TempPathFactory, short_track_file: Path
+) -> tuple[list[Path], Path]:
     """A tiny PPO run and a copy of it posing as the same configuration's seed 1."""
     root = tmp_path_factory.mktemp("compare")
-    track = root / "short.json"
-    track.write_text(json.dumps(SHORT_TRACK))
+    track = short_track_file
     config = root / "ppo.yml"
     entry = {
         "n_envs": 2,

@@ -19,16 +19,6 @@ from stable_baselines3.common.utils import LinearSchedule
 from baselines.evaluate import NormalizedPolicy, load_policy
 from train import train as tt
 
-SHORT_TRACK = {
-    "tracks": [
-        {
-            "name": "short_bend",
-            "waypoints": [[0.6, 1.12], [1.2, 1.05], [1.8, 1.2]],
-            "v_max": 0.5,
-            "a_max": 0.35,
-        }
-    ]
-}
 #: Tiny hyperparameters per algorithm (zoo layout), 2 workers, 16-unit networks.
 TINY = {
     "ppo": {
@@ -65,11 +55,10 @@ ENV_ID = "robotino_gym/SplineTracking-v0"
 
 
 @pytest.fixture(scope="module")
-def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+def files(tmp_path_factory: pytest.TempPathFactory, short_track_file: Path) -> dict[str, Path]:
     """A one-track evaluation file and a tiny config per algorithm."""
     root = tmp_path_factory.mktemp("train_files")
-    track = root / "short.json"
-    track.write_text(json.dumps(SHORT_TRACK))
+    track = short_track_file
     out = {"track": track}
     for algo, hp in TINY.items():
         entry = {

@@ -277,20 +277,10 @@ def load_policy(spec: str, env: Any, algo: str | None = None) -> Any:
 
 
 def training_env_kwargs(model_path: Path) -> dict[str, Any] | None:
-    """The env settings a model was trained with, if recorded beside it.
-
-    ``env_kwargs.json`` in the model's folder (as in ``train/pretrained/``), else the
-    ``env_kwargs`` of ``config.yml`` in the run folder above it (``best/`` and ``final/`` of a
-    ``train.train`` run); ``None`` when neither exists.
-    """
+    """The env settings a model was trained with: ``env_kwargs.json`` beside it (written by
+    ``train.train`` with every saved model), or ``None`` when there is none."""
     beside = model_path.with_name(TRAINING_SETTINGS_FILE)
-    if beside.is_file():
-        return dict(json.loads(beside.read_text()))
-    run_config = model_path.parent.parent / "config.yml"
-    if run_config.is_file():
-        yaml = require("yaml")
-        return dict(yaml.safe_load(run_config.read_text()).get("env_kwargs") or {})
-    return None
+    return dict(json.loads(beside.read_text())) if beside.is_file() else None
 
 
 def check_training_settings(spec: str, env: Any, trained: Mapping[str, Any] | None) -> None:

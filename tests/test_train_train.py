@@ -250,6 +250,8 @@ def test_tiny_run_writes_a_complete_run_folder(
     assert not list(run.rglob("*.tmp*"))
     for sub in ("best", "final"):
         assert (run / sub / "model.zip").is_file() and (run / sub / "vecnormalize.pkl").is_file()
+        settings = json.loads((run / sub / "env_kwargs.json").read_text())
+        assert settings == cfg.env_kwargs and settings["action"] == "residual"
     assert list((run / "tb").rglob("events.out.tfevents.*"))
     monitors = {"native": ["native_0.monitor.csv"], "dummy": ["0.monitor.csv", "1.monitor.csv"]}
     assert sorted(p.name for p in (run / "monitor").iterdir()) == monitors[vec_env]

@@ -85,7 +85,13 @@ from stable_baselines3.common.vec_env import (
 )
 
 import robotino_gym
-from baselines.evaluate import VECNORMALIZE_FILE, NormalizedPolicy, field_docs, run_episodes
+from baselines.evaluate import (
+    TRAINING_SETTINGS_FILE,
+    VECNORMALIZE_FILE,
+    NormalizedPolicy,
+    field_docs,
+    run_episodes,
+)
 from baselines.policy import CascadePolicy
 from robotino_gym.envs import EnvConfig
 from robotino_gym.envs.sb3 import make_sb3_vec_env
@@ -482,9 +488,11 @@ def vecnormalize_path(model_path: str | os.PathLike) -> Path:
     return Path(model_path).with_name(VECNORMALIZE_FILE)
 
 
-def save_model(model: BaseAlgorithm, path: Path) -> None:
-    """Save ``model`` (zip) and, if its env is normalised, its VecNormalize statistics."""
+def save_model(model: BaseAlgorithm, path: Path, env_kwargs: Mapping[str, Any]) -> None:
+    """Save ``model`` (zip), the env settings it was trained with (``env_kwargs.json``, which the
+    evaluation checks) and, if its env is normalised, its VecNormalize statistics."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    _write_json(path.with_name(TRAINING_SETTINGS_FILE), dict(env_kwargs))
     vec_normalize = model.get_vec_normalize_env()
     if vec_normalize is not None:
         with _atomic(vecnormalize_path(path)) as tmp:
@@ -690,6 +698,7 @@ class BaselineEvalCallback(_StepAligned, EvalCallback):
         baseline: Mapping[str, Any],
         run_dir: Path,
         eval_freq: int,
+        env_kwargs: Mapping[str, Any],
         history: Sequence[Mapping[str, Any]] = (),
     ) -> None:
         super().__init__(
@@ -702,6 +711,7 @@ class BaselineEvalCallback(_StepAligned, EvalCallback):
         self.score = score
         self.baseline = dict(baseline)
         self.run_dir = run_dir
+        self.env_kwargs = dict(env_kwargs)
         for line in history:
             self.evaluations_timesteps.append(int(line["timesteps"]))
             self.evaluations_results.append(list(line["agent"]["rewards"]))
@@ -749,7 +759,7 @@ class BaselineEvalCallback(_StepAligned, EvalCallback):
         best = agent["selection_score"] > self.best_mean_reward
         if best:
             self.best_mean_reward = agent["selection_score"]
-            save_model(self.model, self.run_dir / BEST_MODEL)
+            save_model(self.model, self.run_dir / BEST_MODEL, self.env_kwargs)
             _write_json(self.run_dir / BEST_SCORE, {"timesteps": self.num_timesteps, **agent})
         _print(
             f"eval @ {self.num_timesteps} steps: agent {describe(agent)} | "
@@ -932,6 +942,7 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
                 baseline,
                 run_dir,
                 max(args.eval_freq // cfg.n_envs, 1),
+                cfg.env_kwargs,
                 history=_resume_history(run_dir, checkpoint.steps) if checkpoint else (),
             )
         )
@@ -969,7 +980,7 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
         env.close()
         if eval_env is not None:
             eval_env.close()
-    save_model(model, run_dir / FINAL_MODEL)
+    save_model(model, run_dir / FINAL_MODEL, cfg.env_kwargs)
     _print(
         f"done: {model.num_timesteps} steps in {wall:.0f} s ({steps / max(wall, 1e-9):.0f} steps/s)"
     )

@@ -338,8 +338,11 @@ class BatchCore:
         self.collision = collision
 
         error = tracking_error if self.kind == "tracking" else self.path_deviation
-        steps_left = np.maximum(np.ceil((self.time_limit - self.time) / dt - 1e-9), 0.0)
-        step_cost = core.step_cost_bound(self.weights, cfg.max_deviation, dt / duration)
+        failed = collision | deviated
+        steps_left, step_cost = 0.0, 0.0  # the forfeit's factors, needed on failing steps only
+        if failed.any():
+            steps_left = np.maximum(np.ceil((self.time_limit - self.time) / dt - 1e-9), 0.0)
+            step_cost = core.step_cost_bound(self.weights, cfg.max_deviation, dt / duration)
         terms = core.reward_terms(
             error,
             heading_error,
@@ -348,7 +351,7 @@ class BatchCore:
             self.progress - progress_before,
             dt / duration,
             arrived,
-            collision | deviated,
+            failed,
             steps_left,
             step_cost,
         )

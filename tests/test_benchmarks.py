@@ -131,11 +131,10 @@ def test_memory_growth_is_relative_to_the_baseline():
 
 
 def test_soak_cases_cover_every_plant_and_action():
-    from robotino_gym.envs.config import ACTIONS, PLANTS
+    from robotino_gym.envs.config import MODES
 
     pairs = {(c.kwargs.get("plant"), c.kwargs.get("action")) for c in soak.CASES}
-    valid = {(p, a) for p in PLANTS for a in ACTIONS if a != "voltage" or p == "motor"}
-    assert valid <= pairs
+    assert set(MODES) <= pairs and len(MODES) == 10
     residual = {c.env_id for c in soak.CASES if c.kwargs.get("action") == "residual"}
     assert residual == set(robotino_gym.ENV_IDS)
 

@@ -15,21 +15,10 @@ import pytest
 import robotino_gym
 from robotino_gym.control import CascadeGains, cascade_twist_body
 from robotino_gym.envs import EnvConfig, SplineTrackingEnv
+from robotino_gym.envs.config import MODES
 from robotino_gym.envs.core import OBS_BOUND
 
 IDS = robotino_gym.ENV_IDS
-MODES = [
-    ("kinematic", "twist"),
-    ("kinematic", "wheel_speed"),
-    ("kinematic", "residual"),
-    ("first_order", "twist"),
-    ("first_order", "wheel_speed"),
-    ("first_order", "residual"),
-    ("motor", "twist"),
-    ("motor", "wheel_speed"),
-    ("motor", "voltage"),
-    ("motor", "residual"),
-]
 
 
 def make(env_id: str, **kwargs):

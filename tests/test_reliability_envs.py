@@ -18,22 +18,11 @@ import pytest
 import robotino_gym
 from baselines.policy import CascadePolicy
 from robotino_gym.envs import PathFollowingEnv, SplineTrackingEnv
+from robotino_gym.envs.config import MODES
 from robotino_gym.envs.core import OBS_BOUND
 
 IDS = robotino_gym.ENV_IDS
 CLASSES = {IDS[0]: SplineTrackingEnv, IDS[1]: PathFollowingEnv}
-MODES = [
-    ("kinematic", "twist"),
-    ("kinematic", "wheel_speed"),
-    ("kinematic", "residual"),
-    ("first_order", "twist"),
-    ("first_order", "wheel_speed"),
-    ("first_order", "residual"),
-    ("motor", "twist"),
-    ("motor", "wheel_speed"),
-    ("motor", "voltage"),
-    ("motor", "residual"),
-]
 SHORT = {"name": "short", "waypoints": [[0.6, 1.12], [1.2, 1.05], [1.6, 1.2]], "v_max": 0.5,
          "a_max": 0.35}  # fmt: skip
 TINY = {"name": "tiny", "waypoints": [[1.0, 1.0], [1.05, 1.0]], "v_max": 0.5, "a_max": 0.35}

@@ -14,6 +14,8 @@ import numpy as np
 
 PLANTS = ("kinematic", "first_order", "motor")
 ACTIONS = ("twist", "wheel_speed", "voltage", "residual")
+#: Every valid (plant, action) pair: the voltage action drives the motor plant only.
+MODES = tuple((p, a) for p in PLANTS for a in ACTIONS if a != "voltage" or p == "motor")
 PROFILES = ("sinoid", "ramp", "curvature")
 TASK_SOURCES = ("llsf", "examples", "thesis")
 DISTURBANCE_PRESETS = ("none", "realistic")
@@ -194,7 +196,7 @@ class EnvConfig:
         _one_of("disturbances", self.disturbances, DISTURBANCE_PRESETS)
         if self.render_mode is not None:
             _one_of("render_mode", self.render_mode, RENDER_MODES)
-        if self.action == "voltage" and self.plant != "motor":
+        if (self.plant, self.action) not in MODES:
             raise ValueError(
                 f"action='voltage' needs plant='motor', got plant={self.plant!r}; "
                 f"allowed plants for voltage: ['motor']"

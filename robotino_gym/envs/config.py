@@ -38,14 +38,9 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
 #: clock at 1.5 has a higher discounted return than at 1.0; at 20 it had a lower one, because
 #: the larger tracking cost of the faster clock outweighed the earlier progress.
 PATH_FOLLOWING_REWARD_WEIGHTS: dict[str, float] = {
-    "tracking": 1.0,
-    "heading": 0.2,
-    "action_rate": 0.05,
+    **DEFAULT_REWARD_WEIGHTS,
     "progress": 100.0,
     "time": 1.0,
-    "success": 10.0,
-    "failure": 10.0,
-    "forfeit": 1.0,
 }
 
 

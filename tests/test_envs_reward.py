@@ -103,3 +103,25 @@ def test_failing_early_never_pays(env_id):
         weights = env.unwrapped.core.weights
         bound = float(core.step_cost_bound(weights, cfg.max_deviation, cfg.dt / planned))
         assert info["reward_terms"]["forfeit"] == pytest.approx(-left * bound, rel=1e-9)
+
+
+def discounted_return(clock: float, weights: dict | None, gamma: float = 0.99) -> float:
+    """The baseline in PathFollowing with its reference clock held at ``1 + 0.5 * clock``."""
+    env = gym.make("robotino_gym/PathFollowing-v0", action="residual", tasks="examples",
+                   reward_weights=weights)  # fmt: skip
+    env.reset(seed=0, options={"track": "lane_change"})
+    ret, discount = 0.0, 1.0
+    while True:
+        _, reward, terminated, truncated, info = env.step(np.array([0.0, 0.0, 0.0, clock]))
+        ret, discount = ret + discount * reward, discount * gamma
+        if terminated or truncated:
+            assert info["is_success"]
+            return ret
+
+
+def test_path_following_weights_make_a_faster_clock_pay_within_the_discount():
+    """Why PathFollowing's progress weight is 100: at 20 the discounted return (gamma 0.99) of
+    the baseline falls as its clock is sped up to 1.5x, at 100 it rises."""
+    old = dict(PATH_FOLLOWING_REWARD_WEIGHTS, progress=20.0)
+    assert discounted_return(1.0, old) < discounted_return(0.0, old)
+    assert discounted_return(1.0, None) > discounted_return(0.0, None)

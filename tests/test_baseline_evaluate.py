@@ -276,3 +276,14 @@ def test_load_sb3_model_with_vecnormalize(tmp_path):
         evaluate.load_policy(str(unnamed), env)
     with pytest.raises(ValueError, match="policy must be"):
         evaluate.load_policy(str(tmp_path / "missing.zip"), env)
+
+
+def test_estimation_floor_separates_the_estimate_from_the_controller(capsys):
+    from baselines import estimation_floor
+
+    out = estimation_floor.main(["--tracks", "examples", "--episodes", "1"])["examples"]
+    assert 0.5 < out["lateral_estimate_error_mm"] < 5.0
+    assert out["rms_path_error_without_estimation_errors_mm"] < out["rms_path_error_mm"]
+    assert "estimate error across the path" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        estimation_floor.main(["--episodes", "0"])

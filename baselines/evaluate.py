@@ -56,7 +56,7 @@ from robotino_gym.metrics import METRIC_UNITS
 
 log = logging.getLogger("baselines.evaluate")
 
-ENV_NAMES = ("SplineTracking-v0", "PathFollowing-v0")
+ENV_NAMES = tuple(i.removeprefix("robotino_gym/") for i in robotino_gym.ENV_IDS)
 TRACK_SOURCES = ("examples", "thesis", "llsf")
 #: Settings of the thesis' validation passed to every env (section 6.2); v_m and a_m are the
 #: tracks' own (0.5 m/s, 0.35 m/s^2 for the built-in tracks and planned LLSF tasks).
@@ -104,8 +104,9 @@ class Args:
     loaded); repeat to compare several policies."""
     algo: str | None = None
     """SB3 algorithm of the ``.zip`` policies (ppo, sac, td3); default: guessed from the path."""
-    env: str = "SplineTracking-v0"
-    """Environment: SplineTracking-v0 or PathFollowing-v0."""
+    env: str = "SplineTracking-v1"
+    """Environment: SplineTracking-v1 or PathFollowing-v1 (v0: the same tasks with the earlier
+    cost reward, for agents trained on it)."""
     tracks: str | None = None
     """``examples``, ``thesis``, ``llsf`` (random planned transport tasks) or a track FILE.json;
     default examples (thesis with --ablation)."""
@@ -323,7 +324,7 @@ def _predictor(policy: Any, env: Any, algo: str | None) -> Any:
 
 # ============================================================================ episodes
 def env_id_of(name: str) -> str:
-    """Full registered id: ``SplineTracking-v0`` -> ``robotino_gym/SplineTracking-v0``."""
+    """Full registered id: ``SplineTracking-v1`` -> ``robotino_gym/SplineTracking-v1``."""
     full = name if name.startswith("robotino_gym/") else f"robotino_gym/{name}"
     if full not in robotino_gym.ENV_IDS:
         raise ValueError(f"env must be one of {list(ENV_NAMES)}, got {name!r}")
@@ -361,7 +362,7 @@ def run_episodes(
         ``"baseline"``, an SB3 model path (see :func:`load_policy`), an object with SB3's
         ``predict``, or a callable ``env -> predictor``.
     env_id:
-        ``"SplineTracking-v0"``, ``"PathFollowing-v0"`` (or the full registered id).
+        ``"SplineTracking-v1"``, ``"PathFollowing-v1"``, their v0 (or the full registered id).
     env_kwargs:
         EnvConfig fields for ``gym.make`` (JSON-serialisable, they go into the records' key).
     tracks:

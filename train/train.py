@@ -1,8 +1,8 @@
 """Train a stable-baselines3 agent (PPO, SAC or TD3) on a robotino_gym environment.
 
-    python -m train.train --algo ppo --env SplineTracking-v0 \
+    python -m train.train --algo ppo --env SplineTracking-v1 \
         --env-kwargs '{"disturbances": "realistic"}' --timesteps 300000 --seed 0
-    python -m train.train --resume runs/SplineTracking-v0__ppo__0__1734100000
+    python -m train.train --resume runs/SplineTracking-v1__ppo__0__1734100000
 
 Hyperparameters come from ``train/configs/{algo}.yml`` (rl-baselines3-zoo layout, one key per
 env id); ``--env-kwargs`` is merged over the file's ``env_kwargs`` (the residual set-up by
@@ -123,7 +123,7 @@ class Args:
 
     algo: str = field(default="ppo", metadata={"choices": tuple(ALGOS)})
     """Algorithm."""
-    env: str = "SplineTracking-v0"
+    env: str = "SplineTracking-v1"
     """Environment id, with or without the ``robotino_gym/`` prefix."""
     env_kwargs: dict = field(default_factory=dict)
     """JSON object of EnvConfig fields merged over the config's env_kwargs, e.g.
@@ -218,7 +218,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Args:
 
 # ---------------------------------------------------------------------------- configuration
 def canonical_env_id(name: str) -> str:
-    """``"SplineTracking-v0"`` or ``"robotino_gym/SplineTracking-v0"`` -> the registered id."""
+    """``"SplineTracking-v1"`` or ``"robotino_gym/SplineTracking-v1"`` -> the registered id."""
     full = name if name.startswith(ENV_PREFIX) else ENV_PREFIX + name
     if full not in robotino_gym.ENV_IDS:
         raise ValueError(

@@ -28,11 +28,7 @@ from robotino_gym.control.cascade import (
     limit_twist,
 )
 from robotino_gym.envs import core
-from robotino_gym.envs.config import (
-    DEFAULT_REWARD_WEIGHTS,
-    PATH_FOLLOWING_REWARD_WEIGHTS,
-    EnvConfig,
-)
+from robotino_gym.envs.config import EnvConfig, default_reward_weights
 from robotino_gym.envs.tables import EpisodeTables
 from robotino_gym.envs.tasks import Episode, TaskSource
 from robotino_gym.metrics import MetricsAccumulator
@@ -85,8 +81,9 @@ class BatchCore:
         self.task_pool = int(task_pool)
         self.params = RobotinoParams()
         self.disturbances = d = config.resolved_disturbances
-        defaults = PATH_FOLLOWING_REWARD_WEIGHTS if kind == "path" else DEFAULT_REWARD_WEIGHTS
+        defaults = default_reward_weights(config.reward, kind)
         self.weights = {**defaults, **dict(config.reward_weights or {})}
+        self.bounded = config.reward == "bounded"
         self.tasks = TaskSource(
             config.tasks,
             v_max=config.v_max,
@@ -339,27 +336,68 @@ class BatchCore:
 
         error = tracking_error if self.kind == "tracking" else self.path_deviation
         failed = collision | deviated
-        steps_left, step_cost = 0.0, 0.0  # the forfeit's factors, needed on failing steps only
-        if failed.any():
-            steps_left = np.maximum(np.ceil((self.time_limit - self.time) / dt - 1e-9), 0.0)
-            step_cost = core.step_cost_bound(self.weights, cfg.max_deviation, dt / duration)
-        terms = core.reward_terms(
-            error,
-            heading_error,
-            a,
-            self.prev_action,
-            self.progress - progress_before,
-            dt / duration,
-            arrived,
-            failed,
-            steps_left,
-            step_cost,
-        )
+        if self.bounded:
+            terms = self._bounded_terms(
+                error, heading_error, a, self.progress - progress_before, arrived
+            )
+        else:
+            steps_left, step_cost = 0.0, 0.0  # the forfeit's factors, needed on failing steps
+            if failed.any():
+                steps_left = self._steps_left()
+                step_cost = core.step_cost_bound(self.weights, cfg.max_deviation, dt / duration)
+            terms = core.reward_terms(
+                error,
+                heading_error,
+                a,
+                self.prev_action,
+                self.progress - progress_before,
+                dt / duration,
+                arrived,
+                failed,
+                steps_left,
+                step_cost,
+            )
         self.reward_terms = terms
         reward = core.total_reward(terms, self.weights)
         self.prev_action = a
         self.done = terminated | truncated
         return self.observe(), reward, terminated, truncated
+
+    def _steps_left(self) -> NDArray[np.float64]:
+        """Control steps left until each robot's time limit."""
+        return np.maximum(np.ceil((self.time_limit - self.time) / self.config.dt - 1e-9), 0.0)
+
+    def _bounded_terms(
+        self,
+        error: NDArray,
+        heading_error: NDArray,
+        a: NDArray,
+        progress_delta: NDArray,
+        arrived: NDArray,
+    ) -> dict[str, NDArray]:
+        """The bounded reward's terms (:func:`robotino_gym.envs.core.bounded_reward_terms`)."""
+        phi = self.state[:, POSE][:, 2]
+        c, sn = np.cos(phi), np.sin(phi)
+        vx, vy, w = self.ref_velocity.T
+        twist = self.state[:, TWIST]
+        gap = np.sqrt(
+            ((twist[:, 0] - (c * vx + sn * vy)) / self.scales.speed) ** 2
+            + ((twist[:, 1] - (c * vy - sn * vx)) / self.scales.speed) ** 2
+            + ((twist[:, 2] - w) / self.scales.yaw_rate) ** 2
+        )
+        steps_left = self._steps_left() if arrived.any() else 0.0
+        return core.bounded_reward_terms(
+            error,
+            heading_error,
+            gap,
+            a,
+            self.prev_action,
+            progress_delta,
+            self.config.max_deviation,
+            arrived,
+            steps_left,
+            core.bounded_step_max(self.weights),
+        )
 
     def _plant_step(self, applied: NDArray, dt: float) -> NDArray:
         voltage = self.config.action == "voltage"

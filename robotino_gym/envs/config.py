@@ -20,6 +20,9 @@ PROFILES = ("sinoid", "ramp", "curvature")
 TASK_SOURCES = ("llsf", "examples", "thesis")
 DISTURBANCE_PRESETS = ("none", "realistic")
 RENDER_MODES = ("human", "rgb_array")
+#: Reward schemes: ``"cost"`` (v0: unbounded costs, failing charged by the forfeit term) and
+#: ``"bounded"`` (v1: every step earns between 0 and its weights' sum, success completes it).
+REWARDS = ("cost", "bounded")
 
 #: Default reward weights; every term is reported in ``info["reward_terms"]``.
 DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
@@ -42,6 +45,33 @@ PATH_FOLLOWING_REWARD_WEIGHTS: dict[str, float] = {
     "progress": 100.0,
     "time": 1.0,
 }
+#: Default weights of the bounded reward (``reward="bounded"``), SplineTracking. A step earns at
+#: most 1.5; ``completion`` pays that for every step left when the episode succeeds.
+BOUNDED_REWARD_WEIGHTS: dict[str, float] = {
+    "tracking": 0.5,
+    "precision": 0.5,
+    "heading": 0.2,
+    "twist": 0.2,
+    "smoothness": 0.1,
+    "progress": 0.0,
+    "completion": 1.0,
+}
+#: PathFollowing's bounded weights: the timing is free, so the reference's twist is not asked
+#: for; progress pays for speed instead.
+PATH_FOLLOWING_BOUNDED_REWARD_WEIGHTS: dict[str, float] = {
+    **BOUNDED_REWARD_WEIGHTS,
+    "twist": 0.0,
+    "progress": 100.0,
+}
+
+
+def default_reward_weights(reward: str, kind: str) -> dict[str, float]:
+    """The default weights of reward scheme ``reward`` for task ``kind`` (tracking or path)."""
+    if reward == "bounded":
+        return dict(
+            PATH_FOLLOWING_BOUNDED_REWARD_WEIGHTS if kind == "path" else BOUNDED_REWARD_WEIGHTS
+        )
+    return dict(PATH_FOLLOWING_REWARD_WEIGHTS if kind == "path" else DEFAULT_REWARD_WEIGHTS)
 
 
 @dataclass(frozen=True)
@@ -178,6 +208,9 @@ class EnvConfig:
     """Truncation after ``time_limit_factor * planned_time + settle_time``."""
     settle_time: float = 3.0
     """Extra time allowed after the planned transport time [s]."""
+    reward: str = "bounded"
+    """Reward scheme: ``"bounded"`` (the v1 envs: per-step terms in [0, 1], success completes the
+    episode's earnings) or ``"cost"`` (the v0 envs: costs, with the ``forfeit`` term)."""
     reward_weights: Mapping[str, float] | None = None
     """Weights of the reward terms (missing names keep the env's defaults)."""
     render_mode: str | None = None
@@ -189,6 +222,7 @@ class EnvConfig:
         _one_of("profile", self.profile, PROFILES)
         _one_of("reparam", self.reparam, ("exact", "thesis"))
         _one_of("disturbances", self.disturbances, DISTURBANCE_PRESETS)
+        _one_of("reward", self.reward, REWARDS)
         if self.render_mode is not None:
             _one_of("render_mode", self.render_mode, RENDER_MODES)
         if (self.plant, self.action) not in MODES:
@@ -223,11 +257,12 @@ class EnvConfig:
         _in_range("time_limit_factor", self.time_limit_factor, 1.0, 100.0)
         _in_range("settle_time", self.settle_time, 0.0, 600.0)
         if self.reward_weights is not None:
-            unknown = set(self.reward_weights) - set(DEFAULT_REWARD_WEIGHTS)
+            names = default_reward_weights(self.reward, "tracking")
+            unknown = set(self.reward_weights) - set(names)
             if unknown:
                 raise ValueError(
-                    f"reward_weights has unknown terms {sorted(unknown)}; "
-                    f"allowed: {sorted(DEFAULT_REWARD_WEIGHTS)}"
+                    f"reward_weights has unknown terms {sorted(unknown)} for "
+                    f"reward={self.reward!r}; allowed: {sorted(names)}"
                 )
             for k, w in self.reward_weights.items():
                 if not (_is_number(w) and math.isfinite(w)):

@@ -22,6 +22,15 @@ PREVIEW_SCALE = 1.0
 POSITION_SCALE = 0.02
 #: Heading error that costs one unit of the heading reward per step [rad].
 HEADING_SCALE = 0.05
+#: Widths of the exponential tracking kernels of the bounded reward [m]: the wide one gives a
+#: gradient while the robot is still centimetres away, the narrow ones reward millimetres.
+TRACKING_KERNELS = (0.01, 0.002)
+#: Width of the bounded reward's heading kernel [rad].
+HEADING_KERNEL = 0.02
+#: Width of the bounded reward's twist kernel, in units of the robot's limits (0.05: 47 mm/s).
+TWIST_KERNEL = 0.05
+#: The bounded reward's per-step terms, each in [0, 1] (see :func:`bounded_reward_terms`).
+BOUNDED_STEP_TERMS = ("tracking", "precision", "heading", "twist", "smoothness")
 
 
 @dataclass(frozen=True)
@@ -166,6 +175,56 @@ def step_cost_bound(
         "time": np.asarray(time_fraction, dtype=float),
     }
     return np.asarray(sum(max(weights[k], 0.0) * b for k, b in bounds.items()), dtype=float)
+
+
+def bounded_reward_terms(
+    tracking_error: NDArray,
+    heading_error: NDArray,
+    twist_gap: NDArray,
+    action: NDArray,
+    prev_action: NDArray,
+    progress_delta: NDArray,
+    max_deviation: float,
+    success: NDArray,
+    steps_left: NDArray | float = 0.0,
+    step_max: NDArray | float = 0.0,
+) -> dict[str, NDArray[np.float64]]:
+    """Unweighted terms of the bounded reward (``reward="bounded"``, the v1 environments).
+
+    Every per-step term lies in [0, 1], so with non-negative weights a step never pays less than
+    nothing and failing (which ends the episode and with it the rewards to come) never pays:
+
+    * ``tracking``: ``1 - e / max_deviation``, linear over the whole allowed band;
+    * ``precision``: the mean of ``exp(-e / w)`` over :data:`TRACKING_KERNELS`;
+    * ``heading``: ``(1 - |e_phi| / pi + exp(-|e_phi| / HEADING_KERNEL)) / 2``;
+    * ``twist``: ``exp(-g / TWIST_KERNEL)``, ``g`` the gap between the robot's body twist and
+      the reference's (feed-forward) twist, each axis in units of the robot's limits (Euclidean
+      norm); it asks for the reference's speed, and for rest once the reference has stopped;
+    * ``smoothness``: ``1 - mean((a - a_prev)^2) / 4``;
+    * ``progress``: the fraction of the path length gained this step;
+    * ``completion``: on the step that succeeds, ``steps_left * step_max``, the most the steps
+      left until the time limit could have earned (``step_max``: the sum of the per-step terms'
+      weights), so arriving and stopping never pays less than hovering to the time limit.
+    """
+    e = np.asarray(tracking_error, dtype=float)
+    e_phi = np.abs(np.asarray(heading_error, dtype=float))
+    precision = np.mean([np.exp(-e / w) for w in TRACKING_KERNELS], axis=0)
+    return {
+        "tracking": np.clip(1.0 - e / max_deviation, 0.0, 1.0),
+        "precision": precision,
+        "heading": 0.5 * (1.0 - e_phi / np.pi + np.exp(-e_phi / HEADING_KERNEL)),
+        "twist": np.exp(-np.asarray(twist_gap, dtype=float) / TWIST_KERNEL),
+        "smoothness": 1.0 - np.mean((action - prev_action) ** 2, axis=-1) / 4.0,
+        "progress": np.asarray(progress_delta, dtype=float),
+        "completion": np.where(
+            np.asarray(success, dtype=bool), np.asarray(steps_left, dtype=float) * step_max, 0.0
+        ),
+    }
+
+
+def bounded_step_max(weights: dict[str, float]) -> float:
+    """Largest per-step reward of the bounded scheme: the positive weights of its step terms."""
+    return float(sum(max(weights[k], 0.0) for k in BOUNDED_STEP_TERMS))
 
 
 def total_reward(terms: dict[str, NDArray], weights: dict[str, float]) -> NDArray[np.float64]:

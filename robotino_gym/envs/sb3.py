@@ -15,18 +15,20 @@ import numpy as np
 from robotino_gym._optional import require
 from robotino_gym.envs.vector import PathFollowingVectorEnv, SplineTrackingVectorEnv
 
-_VECTOR_ENVS = {
-    "SplineTracking-v0": SplineTrackingVectorEnv,
-    "PathFollowing-v0": PathFollowingVectorEnv,
-}
+_VECTOR_ENVS = {"SplineTracking": SplineTrackingVectorEnv, "PathFollowing": PathFollowingVectorEnv}
 
 
 def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwargs: Any):
     """An SB3 ``VecEnv`` over the native batch env of ``env_id`` (with or without the
     ``robotino_gym/`` prefix); ``kwargs`` are env config fields and ``task_pool``."""
+    from robotino_gym import ENV_IDS, VERSION_KWARGS
+
+    short = [i.split("/")[-1] for i in ENV_IDS]
     name = env_id.split("/")[-1]
-    if name not in _VECTOR_ENVS:
-        raise ValueError(f"env_id must be one of {sorted(_VECTOR_ENVS)}, got {env_id!r}")
+    if name not in short:
+        raise ValueError(f"env_id must be one of {short}, got {env_id!r}")
+    task, version = name.split("-")
+    kwargs = {**VERSION_KWARGS[version], **kwargs}
     vec_env_cls = require("stable_baselines3.common.vec_env").VecEnv
 
     class RobotinoSB3VecEnv(vec_env_cls):
@@ -88,4 +90,4 @@ def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwar
         def env_is_wrapped(self, wrapper_class, indices=None):
             return [False] * len(self._get_indices(indices))
 
-    return RobotinoSB3VecEnv(_VECTOR_ENVS[name](num_envs=num_envs, **kwargs))
+    return RobotinoSB3VecEnv(_VECTOR_ENVS[task](num_envs=num_envs, **kwargs))

@@ -1,6 +1,6 @@
 """Native batch environments: ``N`` robots stepped together with NumPy.
 
-``gym.make_vec("robotino_gym/SplineTracking-v0", num_envs=N)`` returns
+``gym.make_vec("robotino_gym/SplineTracking-v1", num_envs=N)`` returns
 :class:`SplineTrackingVectorEnv` (the ids' ``vector_entry_point``; ``vectorization_mode="sync"``
 or ``"async"`` still give Gymnasium's generic wrappers around the single env). Both run
 :class:`~robotino_gym.envs.batch.BatchCore`, the same code as the single environment.

@@ -61,3 +61,28 @@ robotino_gym/PathFollowing-v0:
   vf_coef: 0.5
   max_grad_norm: 0.5
   policy_kwargs: "dict(log_std_init=-2.0, net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"
+
+# v1 (the bounded reward): plain twist control, no baseline inside. 256 robots in the native
+# batch env: the step costs little more per robot than at 8, and a rollout of 256 x 64 steps
+# gives four minibatches of 4096 for five epochs, so most of the time goes to stepping rather
+# than to the Python overhead of many small updates. norm_obs is off: the env already scales
+# every observation channel by a physical scale, while VecNormalize's running variance of
+# channels that are nearly constant under good driving amplifies small deviations.
+robotino_gym/SplineTracking-v1:
+  n_envs: 256
+  n_timesteps: !!float 2e7
+  policy: MlpPolicy
+  normalize: "dict(norm_obs=False, norm_reward=True)"
+  env_kwargs:
+    action: twist
+  n_steps: 64
+  batch_size: 4096
+  n_epochs: 5
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: lin_5e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"

@@ -69,7 +69,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, dict[str, float]]:
     """Print and return the three figures per track source."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--tracks", nargs="+", default=["examples", "thesis"],
-                        help="track sources: examples, thesis, llsf or track files")  # fmt: skip
+                        help="examples, thesis, validation, llsf or track files")  # fmt: skip
     parser.add_argument("--plant", choices=PLANTS, default="first_order", help="plant model")
     parser.add_argument("--episodes", type=int, default=5,
                         help="episodes per track (default 5)")  # fmt: skip

@@ -50,14 +50,14 @@ from baselines import report
 from baselines.policy import CascadePolicy, robotino_base
 from robotino_gym._optional import require
 from robotino_gym.envs.config import DISTURBANCE_ITEMS, NONE, PLANTS, REALISTIC
-from robotino_gym.field import example_tracks, load_tracks, thesis_tracks
+from robotino_gym.field import example_tracks, load_tracks, thesis_tracks, validation_tracks
 from robotino_gym.io import atomic_write_json
 from robotino_gym.metrics import METRIC_UNITS
 
 log = logging.getLogger("baselines.evaluate")
 
 ENV_NAMES = tuple(i.removeprefix("robotino_gym/") for i in robotino_gym.ENV_IDS)
-TRACK_SOURCES = ("examples", "thesis", "llsf")
+TRACK_SOURCES = ("examples", "thesis", "validation", "llsf")
 #: Settings of the thesis' validation passed to every env (section 6.2); v_m and a_m are the
 #: tracks' own (0.5 m/s, 0.35 m/s^2 for the built-in tracks and planned LLSF tasks).
 THESIS_SETTINGS: dict[str, float] = {"dt": 0.02, "k_p": 8.0}
@@ -108,7 +108,8 @@ class Args:
     """Environment: SplineTracking-v1 or PathFollowing-v1 (v0: the same tasks with the earlier
     cost reward, for agents trained on it)."""
     tracks: str | None = None
-    """``examples``, ``thesis``, ``llsf`` (random planned transport tasks) or a track FILE.json;
+    """``examples``, ``thesis``, ``validation`` (planned tasks from a fixed seed, which select
+    the best model in training), ``llsf`` (random planned transport tasks) or a track FILE.json;
     default examples (thesis with --ablation)."""
     episodes: int | None = None
     """Episodes per track; default 10 for thesis, 20 for llsf, otherwise 1 without randomness
@@ -660,6 +661,8 @@ def track_source(spec: str) -> tuple[Any, list[str | None]]:
         return "examples", [t.name for t in example_tracks()]
     if spec == "thesis":
         return "thesis", [t.name for t in thesis_tracks()]
+    if spec == "validation":
+        return "validation", [t.name for t in validation_tracks()]
     if spec == "llsf":
         return "llsf", [None]
     path = Path(spec)

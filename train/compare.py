@@ -73,8 +73,9 @@ class Args:
     runs: list[str] = field(default_factory=list, metadata={"required": True})
     """Run folders of train.train; runs that differ only in their seed form one group."""
     tracks: list[str] = field(default_factory=lambda: ["examples", "thesis"])
-    """Track sources: examples and thesis (held out from training), llsf (random planned tasks,
-    the training distribution) or track files."""
+    """Track sources: examples and thesis (held out from training and model selection),
+    validation (the tracks that select the best model), llsf (random planned tasks, the training
+    distribution) or track files."""
     episodes: int = 3
     """Episodes per track and evaluation seed."""
     seeds: list[int] = field(default_factory=lambda: [0])

@@ -8,8 +8,8 @@ Hyperparameters come from ``train/configs/{algo}.yml`` (rl-baselines3-zoo layout
 env id); ``--env-kwargs`` is merged over the file's ``env_kwargs`` (the residual set-up by
 default; ``'{"action": "twist"}'`` for plain twist control). Training runs on random planned LLSF
 tasks (``tasks="llsf"``); evaluation, for the best model and the log line, on held-out tracks
-(``--eval-tasks``, default ``"examples"``) with fixed seeds, the classical baseline scored once on
-the very same episodes.
+(``--eval-tasks``, default ``"validation"``: planned tasks from a fixed seed, none of them a
+comparison track) with fixed seeds, the classical baseline scored once on the very same episodes.
 
 The run folder ``{run_dir}/{env}__{algo}__{seed}__{time}`` holds:
 
@@ -94,6 +94,7 @@ from baselines.evaluate import (
 )
 from baselines.policy import CascadePolicy
 from robotino_gym.envs import EnvConfig
+from robotino_gym.envs.config import TASK_SOURCES
 from robotino_gym.envs.sb3 import make_sb3_vec_env
 from robotino_gym.io import atomic_write_text
 
@@ -113,6 +114,8 @@ FINAL_MODEL = "final/model.zip"
 CHECKPOINT_DIR = "checkpoints"
 CHECKPOINT_PREFIX = "rl_model"
 STATS_FILE = "train_stats.json"
+#: Track sources of train.compare; as --eval-tasks they would pick the model on the comparison.
+COMPARISON_TASKS = ("examples", "thesis")
 #: Metrics of the evaluation log line and of TensorBoard's ``eval/`` section.
 EVAL_METRICS = ("rms_path_error_mm", "max_path_error_mm", "transport_time_s", "success")
 
@@ -147,8 +150,10 @@ class Args:
     """Evaluate on the held-out tracks every this many environment steps (0: never)."""
     eval_episodes: int = 1
     """Episodes per evaluation track at each evaluation."""
-    eval_tasks: str = "examples"
-    """Held-out evaluation tracks: "examples", "thesis" or a track file (env's tasks field)."""
+    eval_tasks: str = "validation"
+    """Held-out tracks that select the best model: validation (planned tasks from a fixed seed,
+    apart from the comparison tracks), examples or thesis (comparison tracks: warns), or a track
+    file (env's tasks field)."""
     eval_seed: int = 1000
     """Seed of the evaluation episodes: the same at every evaluation and for the baseline."""
     checkpoint_freq: int = 50_000
@@ -380,7 +385,7 @@ class RunConfig:
         raw.pop("n_timesteps", None)
         env_kwargs = dict(raw.pop("env_kwargs", None) or {}) | dict(args.env_kwargs)
         eval_tasks = args.eval_tasks
-        if eval_tasks not in ("examples", "thesis", "llsf") and Path(eval_tasks).is_file():
+        if eval_tasks not in TASK_SOURCES and Path(eval_tasks).is_file():
             eval_tasks = str(Path(eval_tasks).resolve())  # usable from any working directory
         eval_env_kwargs = env_kwargs | {"tasks": eval_tasks}
         EnvConfig.from_kwargs(**env_kwargs)  # fail now, not in a worker
@@ -881,6 +886,11 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
         _print(f"resuming {run_dir} at {checkpoint.steps} of {cfg.total_timesteps} steps")
     else:
         cfg = RunConfig.from_args(args)
+        if args.eval_tasks in COMPARISON_TASKS:
+            _print(
+                f"warning: --eval-tasks {args.eval_tasks} are comparison tracks (train.compare); "
+                "the best model is then selected on tracks it is compared on"
+            )
         run_dir = new_run_folder(cfg, args.run_dir)
         cfg.save(run_dir)
         _write_json(

@@ -17,7 +17,7 @@ ACTIONS = ("twist", "wheel_speed", "voltage", "residual")
 #: Every valid (plant, action) pair: the voltage action drives the motor plant only.
 MODES = tuple((p, a) for p in PLANTS for a in ACTIONS if a != "voltage" or p == "motor")
 PROFILES = ("sinoid", "ramp", "curvature")
-TASK_SOURCES = ("llsf", "examples", "thesis")
+TASK_SOURCES = ("llsf", "examples", "thesis", "validation")
 DISTURBANCE_PRESETS = ("none", "realistic")
 RENDER_MODES = ("human", "rgb_array")
 #: Reward schemes: ``"cost"`` (v0: unbounded costs, failing charged by the forfeit term) and
@@ -154,8 +154,9 @@ class EnvConfig:
     inner_rate: float = 900.0
     """Rate of the motor plant's inner wheel-speed loop and integration [Hz] (EA05 firmware)."""
     tasks: Any = "llsf"
-    """``"llsf"`` (random A*-planned transport tasks), ``"examples"``, ``"thesis"``, a path to a
-    track file, or a list of tracks (:class:`~robotino_gym.field.Track` or mappings)."""
+    """``"llsf"`` (random A*-planned transport tasks), ``"examples"``, ``"thesis"``,
+    ``"validation"`` (planned tasks from a fixed seed, for model selection), a path to a track
+    file, or a list of tracks (:class:`~robotino_gym.field.Track` or mappings)."""
     randomize_facings: bool = True
     """For ``tasks="llsf"``: draw the machines' facing directions at random (multiples of 90°)."""
     layout_episodes: int = 10

@@ -21,6 +21,7 @@ from robotino_gym.field import (
     load_tracks,
     random_task,
     thesis_tracks,
+    validation_tracks,
 )
 from robotino_gym.trajectory import (
     CurvatureLimitedProfile,
@@ -79,7 +80,8 @@ def _draw(value: Any, rng: np.random.Generator) -> float:
 
 
 class TaskSource:
-    """Episode tasks for a config: ``"llsf"``, ``"examples"``, ``"thesis"``, a file or a list.
+    """Episode tasks for a config: ``"llsf"``, ``"examples"``, ``"thesis"``, ``"validation"``,
+    a file or a list.
 
     Track sources are loaded and checked against the default field once, at construction; a
     track that passes too close to a wall or machine raises ``ValueError`` naming both.
@@ -111,6 +113,8 @@ class TaskSource:
             tracks = example_tracks()
         elif isinstance(tasks, str) and tasks == "thesis":
             tracks = thesis_tracks()
+        elif isinstance(tasks, str) and tasks == "validation":
+            tracks = validation_tracks()
         elif isinstance(tasks, (str, os.PathLike)):
             tracks = load_tracks(tasks)
         else:

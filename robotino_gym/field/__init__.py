@@ -24,6 +24,7 @@ from robotino_gym.field.tracks import (
     load_tracks,
     save_tracks,
     thesis_tracks,
+    validation_tracks,
 )
 
 __all__ = [
@@ -49,5 +50,6 @@ __all__ = [
     "segment_box_distance",
     "spline_points",
     "thesis_tracks",
+    "validation_tracks",
     "wall_distance",
 ]

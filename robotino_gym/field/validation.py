@@ -1,0 +1,91 @@
+"""The validation tracks: planned LLSF transport tasks drawn from a fixed seed.
+
+They select the best model during training, so that none of the comparison tracks (the example
+and thesis tracks) is seen before the comparison. Regenerate the packaged file with::
+
+    python -m robotino_gym.field.validation
+
+Each track is drawn as ``tasks="llsf"`` draws a task: a layout with random machine facings
+(:meth:`LLSFField.random`), two distinct locations on it and the planner's path between them
+(:func:`random_task`), at the planner's default limits (0.5 m/s, 0.35 m/s^2). Track sources are
+driven on the default layout, so a task is kept only if its spline also keeps the planner's spline
+clearance (``robot_radius + spline_margin * clearance``) from the default layout's machines, and
+only the first task of each start and goal pair is kept. Waypoints are rounded to 0.1 mm, which
+keeps the file the same under floating-point differences of the libraries.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from robotino_gym.envs.tasks import DEFAULT_A_MAX, DEFAULT_V_MAX
+from robotino_gym.field.llsf import ROBOT_RADIUS, LLSFField
+from robotino_gym.field.planner import random_task
+from robotino_gym.field.tracks import Track, check_track, save_tracks
+
+__all__ = ["VALIDATION_COUNT", "VALIDATION_SEED", "draw_validation_tracks", "main"]
+
+VALIDATION_SEED = 0
+VALIDATION_COUNT = 10
+CLEARANCE = 0.05  # [m], the planner's and EnvConfig's default
+SPLINE_MARGIN = 0.5  # the planner's default
+DECIMALS = 4  # waypoints rounded to 0.1 mm
+PACKAGED_FILE = Path(__file__).parent / "data" / "validation.json"
+
+
+def draw_validation_tracks(seed: int = VALIDATION_SEED, n: int = VALIDATION_COUNT) -> list[Track]:
+    """Draw ``n`` planned transport tasks from ``seed`` as tracks (see the module docstring).
+
+    Parameters
+    ----------
+    seed:
+        Seed of ``numpy.random.default_rng``, a non-negative int.
+    n:
+        Number of tracks, >= 1.
+
+    Returns
+    -------
+    list[Track]
+        Named ``{start}_to_{goal}``, in the order drawn.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative int, got {seed!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be an int >= 1, got {n!r}")
+    rng = np.random.default_rng(int(seed))
+    default = LLSFField()
+    tracks: list[Track] = []
+    while len(tracks) < n:
+        task = random_task(LLSFField.random(rng), rng, clearance=CLEARANCE)
+        name = f"{task.start}_to_{task.goal}"
+        if any(t.name == name for t in tracks):
+            continue
+        waypoints = np.round(task.path.waypoints, DECIMALS) + 0.0  # + 0.0: no -0.0
+        track = Track(name, waypoints, DEFAULT_V_MAX, DEFAULT_A_MAX)
+        try:
+            check_track(track, default, robot_radius=ROBOT_RADIUS + SPLINE_MARGIN * CLEARANCE)
+        except ValueError:
+            continue
+        tracks.append(track)
+    return tracks
+
+
+def main(argv: Sequence[str] | None = None) -> Path:
+    """Write the validation tracks to ``--out`` (default: the packaged file); returns the path."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--out", default=os.fspath(PACKAGED_FILE), help="track file (default: the packaged one)"
+    )
+    args = parser.parse_args(argv)
+    save_tracks(draw_validation_tracks(), args.out)
+    print(f"wrote {args.out}")
+    return Path(args.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,4 +1,5 @@
-"""The reward: the forfeit term's bound, and that ending an episode early by failing never pays."""
+"""The rewards: the cost scheme's forfeit bound (v0), the bounded scheme's ranges and completion
+(v1), and in both that ending an episode early by failing never pays."""
 
 from __future__ import annotations
 
@@ -11,7 +12,11 @@ from hypothesis import strategies as st
 import robotino_gym
 from baselines.policy import CascadePolicy
 from robotino_gym.envs import core
-from robotino_gym.envs.config import DEFAULT_REWARD_WEIGHTS, PATH_FOLLOWING_REWARD_WEIGHTS
+from robotino_gym.envs.config import (
+    BOUNDED_REWARD_WEIGHTS,
+    DEFAULT_REWARD_WEIGHTS,
+    PATH_FOLLOWING_REWARD_WEIGHTS,
+)
 
 COSTS = ("tracking", "heading", "action_rate", "time")
 unit = st.floats(-1.0, 1.0)
@@ -87,22 +92,80 @@ def episode(env, policy, seed):
 @pytest.mark.parametrize("env_id", robotino_gym.ENV_IDS)
 def test_failing_early_never_pays(env_id):
     """Leaving the path at once returns less than following it, with the default weights and
-    a plain twist action; the forfeit term is the steps left times the bound."""
+    a plain twist action. v0: the forfeit term is the steps left times the bound; v1: a failing
+    step earns no more than any other step and nothing follows it."""
     env = gym.make(env_id, action="twist", tasks="examples", disturbances="realistic")
     base = CascadePolicy.for_env(env)
     for seed in range(3):
         followed, _, info_followed = episode(env, base, seed)
         assert info_followed["is_success"]
         failed, steps, info = episode(env, veer(env), seed)
-        assert not info["is_success"] and info["reward_terms"]["failure"] == -1.0
-        assert failed < followed
+        assert not info["is_success"] and failed < followed
         cfg = env.unwrapped.config
+        weights = env.unwrapped.core.weights
+        if cfg.reward == "bounded":
+            assert info["reward_terms"]["completion"] == 0.0
+            assert failed <= steps * core.bounded_step_max(weights)
+            continue
+        assert info["reward_terms"]["failure"] == -1.0
         planned = info["episode_metrics"]["planned_time_s"]
         limit = cfg.time_limit_factor * planned + cfg.settle_time
         left = np.ceil((limit - steps * cfg.dt) / cfg.dt - 1e-9)
-        weights = env.unwrapped.core.weights
         bound = float(core.step_cost_bound(weights, cfg.max_deviation, cfg.dt / planned))
         assert info["reward_terms"]["forfeit"] == pytest.approx(-left * bound, rel=1e-9)
+
+
+@given(
+    max_deviation=st.floats(1e-3, 10.0),
+    error=st.floats(0.0, 20.0),
+    heading=st.floats(-np.pi, np.pi),
+    speed=st.floats(0.0, 3.0),
+    ended=st.booleans(),
+    action=st.lists(unit, min_size=3, max_size=3),
+    prev=st.lists(unit, min_size=3, max_size=3),
+)
+def test_every_bounded_step_term_lies_in_the_unit_interval(
+    max_deviation, error, heading, speed, ended, action, prev
+):
+    terms = core.bounded_reward_terms(
+        error * max_deviation, heading, speed, ended, np.array(action), np.array(prev), 0.0,
+        max_deviation, False,
+    )  # fmt: skip
+    for name in core.BOUNDED_STEP_TERMS:
+        assert 0.0 <= float(terms[name]) <= 1.0, name
+    assert terms["completion"] == 0.0
+    step = sum(BOUNDED_REWARD_WEIGHTS[k] * float(terms[k]) for k in core.BOUNDED_STEP_TERMS)
+    assert 0.0 <= step <= core.bounded_step_max(BOUNDED_REWARD_WEIGHTS) * (1 + 1e-12)
+
+
+def test_the_bounded_terms_at_their_ends():
+    perfect = core.bounded_reward_terms(0.0, 0.0, 0.0, True, np.zeros(3), np.zeros(3), 0.0, 0.25,
+                                        True, 40.0, 1.7)  # fmt: skip
+    for name in core.BOUNDED_STEP_TERMS:
+        assert float(perfect[name]) == 1.0, name
+    assert float(perfect["completion"]) == pytest.approx(68.0)
+    # moving while the reference runs costs nothing; once it has ended, rest is asked for
+    moving = [core.bounded_reward_terms(0.0, 0.0, 0.5, e, np.zeros(3), np.zeros(3), 0.0, 0.25,
+                                        False)["rest"] for e in (False, True)]  # fmt: skip
+    assert float(moving[0]) == 1.0 and float(moving[1]) < 1e-20
+    worst = core.bounded_reward_terms(0.25, np.pi, 0.0, False, np.ones(3), -np.ones(3), 0.0, 0.25,
+                                      False)  # fmt: skip
+    assert float(worst["tracking"]) == 0.0 and float(worst["smoothness"]) == 0.0
+
+
+def test_completion_pays_the_steps_left_at_the_step_maximum():
+    """The baseline succeeds on SplineTracking-v1; its last step earns the steps left until the
+    time limit at the largest per-step reward, so stopping never pays less than hovering."""
+    env = gym.make("robotino_gym/SplineTracking-v1", tasks="examples")
+    ret, steps, info = episode(env, CascadePolicy.for_env(env), 0)
+    assert info["is_success"]
+    cfg = env.unwrapped.config
+    planned = info["episode_metrics"]["planned_time_s"]
+    left = np.ceil((cfg.time_limit_factor * planned + cfg.settle_time - steps * cfg.dt) / cfg.dt
+                   - 1e-9)  # fmt: skip
+    step_max = core.bounded_step_max(env.unwrapped.core.weights)
+    assert info["reward_terms"]["completion"] == pytest.approx(left * step_max, rel=1e-12)
+    assert ret <= (steps + left) * step_max
 
 
 def discounted_return(clock: float, weights: dict | None, gamma: float = 0.99) -> float:

@@ -113,3 +113,15 @@ def test_sb3_adapter_trains_and_reports_terminal_observation():
     model = PPO("MlpPolicy", VecMonitor(venv), n_steps=64, batch_size=64, n_epochs=1, seed=0)
     model.learn(256)
     assert model.num_timesteps >= 256
+
+
+def test_localisation_fixes_with_a_task_pool_larger_than_the_batch():
+    """Each robot's fixes draw on its own noise, whatever the pool row of its task."""
+    envs = SplineTrackingVectorEnv(num_envs=2, task_pool=16, disturbances="realistic")
+    envs.reset(seed=3)
+    core = envs.core
+    core.rows[:] = [15, 14]  # pool rows beyond the batch size
+    for _ in range(30):  # fixes at 10 Hz: six of them
+        envs.step(np.zeros((2, 3), dtype=np.float32))
+    assert np.all(core.fix_count >= 5)
+    np.testing.assert_array_less(np.abs(core.est_pose - core.pose), 0.05)

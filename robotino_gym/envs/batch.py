@@ -376,20 +376,21 @@ class BatchCore:
         arrived: NDArray,
     ) -> dict[str, NDArray]:
         """The bounded reward's terms (:func:`robotino_gym.envs.core.bounded_reward_terms`)."""
-        phi = self.state[:, POSE][:, 2]
-        c, sn = np.cos(phi), np.sin(phi)
-        vx, vy, w = self.ref_velocity.T
         twist = self.state[:, TWIST]
-        gap = np.sqrt(
-            ((twist[:, 0] - (c * vx + sn * vy)) / self.scales.speed) ** 2
-            + ((twist[:, 1] - (c * vy - sn * vx)) / self.scales.speed) ** 2
-            + ((twist[:, 2] - w) / self.scales.yaw_rate) ** 2
+        speed = np.sqrt(
+            (twist[:, 0] ** 2 + twist[:, 1] ** 2) / self.scales.speed**2
+            + (twist[:, 2] / self.scales.yaw_rate) ** 2
         )
+        if self.kind == "tracking":
+            ended = self.tau >= self.tables.duration[self.rows] - 1e-12
+        else:
+            ended = self.s_true >= self.tables.length[self.rows] - self.config.goal_tolerance
         steps_left = self._steps_left() if arrived.any() else 0.0
         return core.bounded_reward_terms(
             error,
             heading_error,
-            gap,
+            speed,
+            ended,
             a,
             self.prev_action,
             progress_delta,
@@ -447,7 +448,7 @@ class BatchCore:
             due = loc.is_due(self.time, self.config.dt)
             if np.any(due):
                 k = np.minimum(self.fix_count, self.fix_noise.shape[1] - 1)
-                fix = self.state[:, POSE] + self.fix_noise[self.rows, k]
+                fix = self.state[:, POSE] + self.fix_noise[np.arange(self.n), k]
                 est = np.where(due[:, None], loc.correct(est, fix), est)
                 self.fix_count += due
         self.est_pose = est

@@ -46,21 +46,19 @@ PATH_FOLLOWING_REWARD_WEIGHTS: dict[str, float] = {
     "time": 1.0,
 }
 #: Default weights of the bounded reward (``reward="bounded"``), SplineTracking. A step earns at
-#: most 1.5; ``completion`` pays that for every step left when the episode succeeds.
+#: most 1.7; ``completion`` pays that for every step left when the episode succeeds.
 BOUNDED_REWARD_WEIGHTS: dict[str, float] = {
     "tracking": 0.5,
     "precision": 0.5,
-    "heading": 0.2,
-    "twist": 0.2,
+    "heading": 0.4,
+    "rest": 0.2,
     "smoothness": 0.1,
     "progress": 0.0,
     "completion": 1.0,
 }
-#: PathFollowing's bounded weights: the timing is free, so the reference's twist is not asked
-#: for; progress pays for speed instead.
+#: PathFollowing's bounded weights: progress pays for speed (the timing is free).
 PATH_FOLLOWING_BOUNDED_REWARD_WEIGHTS: dict[str, float] = {
     **BOUNDED_REWARD_WEIGHTS,
-    "twist": 0.0,
     "progress": 100.0,
 }
 

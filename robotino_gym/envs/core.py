@@ -25,12 +25,12 @@ HEADING_SCALE = 0.05
 #: Widths of the exponential tracking kernels of the bounded reward [m]: the wide one gives a
 #: gradient while the robot is still centimetres away, the narrow ones reward millimetres.
 TRACKING_KERNELS = (0.01, 0.002)
-#: Width of the bounded reward's heading kernel [rad].
-HEADING_KERNEL = 0.02
-#: Width of the bounded reward's twist kernel, in units of the robot's limits (0.05: 47 mm/s).
-TWIST_KERNEL = 0.05
+#: Widths of the bounded reward's heading kernels [rad].
+HEADING_KERNELS = (0.2, 0.02)
+#: Width of the bounded reward's rest kernel, in units of the robot's limits (0.01: 9.4 mm/s).
+REST_KERNEL = 0.01
 #: The bounded reward's per-step terms, each in [0, 1] (see :func:`bounded_reward_terms`).
-BOUNDED_STEP_TERMS = ("tracking", "precision", "heading", "twist", "smoothness")
+BOUNDED_STEP_TERMS = ("tracking", "precision", "heading", "rest", "smoothness")
 
 
 @dataclass(frozen=True)
@@ -180,7 +180,8 @@ def step_cost_bound(
 def bounded_reward_terms(
     tracking_error: NDArray,
     heading_error: NDArray,
-    twist_gap: NDArray,
+    speed: NDArray,
+    ended: NDArray,
     action: NDArray,
     prev_action: NDArray,
     progress_delta: NDArray,
@@ -196,10 +197,10 @@ def bounded_reward_terms(
 
     * ``tracking``: ``1 - e / max_deviation``, linear over the whole allowed band;
     * ``precision``: the mean of ``exp(-e / w)`` over :data:`TRACKING_KERNELS`;
-    * ``heading``: ``(1 - |e_phi| / pi + exp(-|e_phi| / HEADING_KERNEL)) / 2``;
-    * ``twist``: ``exp(-g / TWIST_KERNEL)``, ``g`` the gap between the robot's body twist and
-      the reference's (feed-forward) twist, each axis in units of the robot's limits (Euclidean
-      norm); it asks for the reference's speed, and for rest once the reference has stopped;
+    * ``heading``: the mean of ``exp(-|e_phi| / w)`` over :data:`HEADING_KERNELS`;
+    * ``rest``: 1 while the reference runs; once it has ended (``ended``),
+      ``exp(-speed / REST_KERNEL)``, ``speed`` the norm of the body twist in units of the
+      robot's limits: the robot is asked to stop at the goal, not to hover there;
     * ``smoothness``: ``1 - mean((a - a_prev)^2) / 4``;
     * ``progress``: the fraction of the path length gained this step;
     * ``completion``: on the step that succeeds, ``steps_left * step_max``, the most the steps
@@ -208,12 +209,12 @@ def bounded_reward_terms(
     """
     e = np.asarray(tracking_error, dtype=float)
     e_phi = np.abs(np.asarray(heading_error, dtype=float))
-    precision = np.mean([np.exp(-e / w) for w in TRACKING_KERNELS], axis=0)
+    rest = np.exp(-np.asarray(speed, dtype=float) / REST_KERNEL)
     return {
         "tracking": np.clip(1.0 - e / max_deviation, 0.0, 1.0),
-        "precision": precision,
-        "heading": 0.5 * (1.0 - e_phi / np.pi + np.exp(-e_phi / HEADING_KERNEL)),
-        "twist": np.exp(-np.asarray(twist_gap, dtype=float) / TWIST_KERNEL),
+        "precision": np.mean([np.exp(-e / w) for w in TRACKING_KERNELS], axis=0),
+        "heading": np.mean([np.exp(-e_phi / w) for w in HEADING_KERNELS], axis=0),
+        "rest": np.where(np.asarray(ended, dtype=bool), rest, 1.0),
         "smoothness": 1.0 - np.mean((action - prev_action) ** 2, axis=-1) / 4.0,
         "progress": np.asarray(progress_delta, dtype=float),
         "completion": np.where(

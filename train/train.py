@@ -135,6 +135,9 @@ class Args:
     """Total environment steps (default: the config's n_timesteps)."""
     n_envs: int | None = None
     """Number of parallel training environments (default: the config's n_envs)."""
+    task_pool: int | None = None
+    """Native batch env: tasks drawn once, at the first reset, for all training resets (0: a
+    fresh task at every reset; default: the env's, 0 up to 16 robots, else 256)."""
     seed: int = 0
     """Seed of the model, the training environments and the run folder name."""
     config: str | None = None
@@ -441,6 +444,7 @@ def make_vec(
     vec_env: str = "dummy",
     monitor_dir: Path | None = None,
     append_monitor: bool = False,
+    task_pool: int | None = None,
 ) -> VecEnv:
     """The training VecEnv, Monitor-wrapped; worker ``i`` is seeded ``seed + i``.
 
@@ -449,7 +453,7 @@ def make_vec(
     episodes as single envs with the same seeds, several times faster per step).
     """
     if vec_env == "native":
-        env = make_sb3_vec_env(env_id, n_envs, seed=seed, **env_kwargs)
+        env = make_sb3_vec_env(env_id, n_envs, seed=seed, task_pool=task_pool, **env_kwargs)
         filename = None
         if monitor_dir is not None:
             monitor_dir.mkdir(parents=True, exist_ok=True)
@@ -871,6 +875,11 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
     ``callbacks`` are appended to the script's own (e.g. to stop early or to observe training).
     """
     torch.set_num_threads(args.torch_threads)
+    if args.task_pool is not None and (args.vec_env != "native" or args.task_pool < 0):
+        raise ValueError(
+            f"task_pool must be an int >= 0 and needs vec_env='native', got "
+            f"task_pool={args.task_pool!r} with vec_env={args.vec_env!r}"
+        )
     checkpoint = None
     if args.resume:
         run_dir = Path(args.resume)
@@ -913,6 +922,7 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
         args.vec_env,
         run_dir / "monitor",
         append_monitor=checkpoint is not None,
+        task_pool=args.task_pool,
     )
     _, _, normalize = algo_kwargs(cfg.hyperparams, int(np.prod(env.action_space.shape)))
     if normalize is not None:

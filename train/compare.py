@@ -14,7 +14,10 @@ deviation over the worst 10 % of episodes, the change against the baseline, per-
 and (groups of several runs) mean +- std over training seeds of the per-run means.
 
 Writes ``OUT/comparison.json``, ``OUT/comparison.md``, ``OUT/episodes.jsonl`` and, unless
-``--no-plots``, bar charts ``OUT/bars_*.png`` and driven-path overlays ``OUT/paths_*.png``.
+``--no-plots``, bar charts ``OUT/bars_*.png``, driven-path overlays ``OUT/paths_*.png`` and the
+learning curves ``OUT/curves.png``: per group, the median and the range over its runs of the
+validation scores logged during training (``evaluations.jsonl``), against steps and against
+training wall-clock minutes.
 """
 
 from __future__ import annotations
@@ -442,6 +445,73 @@ def plot_paths(
     return written
 
 
+#: Validation metrics drawn as learning curves (keys of an ``evaluations.jsonl`` agent entry).
+CURVE_METRICS = ("rms_path_error_mm", "success")
+
+
+def learning_curves(runs: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """Per group of runs (the labels of :func:`group_runs`), each run's logged evaluations:
+    ``{label: {"runs": [{"steps": [...], "minutes": [...], metric: [...]}, ...]}}``. Runs
+    without an evaluation log are left out."""
+    groups: dict[str, dict[str, Any]] = {}
+    for run in runs:
+        log = Path(run) / "evaluations.jsonl"
+        if not log.is_file():
+            continue
+        lines = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+        if not lines:
+            continue
+        cfg = RunConfig.load(run)
+        label = _group_label(cfg)
+        curve = {
+            "steps": [int(x["timesteps"]) for x in lines],
+            "minutes": [float(x.get("time_s", np.nan)) / 60.0 for x in lines],
+            **{m: [x["agent"][m] for x in lines] for m in CURVE_METRICS},
+        }
+        groups.setdefault(label, {"runs": []})["runs"].append(curve)
+    return groups
+
+
+def _group_label(cfg: RunConfig) -> str:
+    action = cfg.env_kwargs.get("action", "twist")
+    setting = cfg.env_kwargs.get("disturbances", "none")
+    return f"{short_env_id(cfg.env_id)} {cfg.algo} {action} ({setting})"
+
+
+def plot_learning_curves(curves: Mapping[str, Mapping[str, Any]], path: Path) -> Path | None:
+    """Median and range over each group's runs, against steps and wall-clock minutes (runs are
+    aligned on their evaluation index: the same ``eval_freq`` gives the same steps)."""
+    if not curves:
+        return None
+    plt = _pyplot()
+    fig, axes = plt.subplots(
+        len(CURVE_METRICS), 2, figsize=(10, 3.2 * len(CURVE_METRICS)), squeeze=False
+    )
+    for label, group in curves.items():
+        n = min(len(r["steps"]) for r in group["runs"])
+        for row, metric in enumerate(CURVE_METRICS):
+            values = np.array([r[metric][:n] for r in group["runs"]], dtype=float)
+            med = np.median(values, axis=0)
+            for col, x_key in enumerate(("steps", "minutes")):
+                x = np.median(np.array([r[x_key][:n] for r in group["runs"]], dtype=float), 0)
+                ax = axes[row][col]
+                (line,) = ax.plot(x, med, label=f"{label}, {len(values)} runs")
+                ax.fill_between(
+                    x, values.min(0), values.max(0), alpha=0.2, color=line.get_color()
+                )
+                ax.set_xlabel("environment steps" if x_key == "steps" else "wall-clock minutes")
+                ax.set_ylabel(metric.replace("_", " "))
+                if metric.endswith("_mm"):
+                    ax.set_yscale("log")
+                ax.grid(True, alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle("validation tracks during training: median and range over training seeds")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 # ---------------------------------------------------------------------------- main
 def compare(args: Args) -> dict[str, Any]:
     """Run the comparison of ``args``; writes the output files and returns the JSON data."""
@@ -502,11 +572,15 @@ def compare(args: Args) -> dict[str, Any]:
                     str(report.plot_comparison(summaries, out / f"tracks_{cond_name}.png"))
                 )
     notes = [n for run in args.runs if (n := preset_drift(Path(run), RunConfig.load(run)))]
+    curves = learning_curves(args.runs)
     result = {
         "settings": {**dataclasses.asdict(args), "git": git_info()},
         "notes": notes,
         "conditions": conditions,
+        "learning_curves": curves,
     }
+    if args.plots and (png := plot_learning_curves(curves, out / "curves.png")) is not None:
+        result["curves_plot"] = str(png)
     _write_json(out / "comparison.json", result)
     atomic_write_text(out / "comparison.md", markdown(result))
     return result

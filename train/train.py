@@ -20,7 +20,9 @@ The run folder ``{run_dir}/{env}__{algo}__{seed}__{time}`` holds:
 ``meta.json``                     git commit and dirty flag, package versions, command line, what
                                   the disturbance settings resolved to
 ``baseline_eval.json``            the baseline's score on the evaluation episodes
-``evaluations.jsonl``, ``.npz``   one line per evaluation, agent and baseline side by side
+``evaluations.jsonl``, ``.npz``   one line per evaluation, agent and baseline side by side, with
+                                  the steps and the training wall time (``time_s``, evaluations
+                                  included) at which it ran
 ``best/model.zip``                best model on the held-out tracks, with its observation
 ``best/vecnormalize.pkl``         statistics (``python -m baselines.evaluate --policy`` reads both)
 ``best/score.json``               and its evaluation
@@ -721,6 +723,8 @@ class BaselineEvalCallback(_StepAligned, EvalCallback):
         self.baseline = dict(baseline)
         self.run_dir = run_dir
         self.env_kwargs = dict(env_kwargs)
+        #: training wall time [s] logged before this session (a resumed run continues it)
+        self._time_before = float(history[-1].get("time_s", 0.0)) if history else 0.0
         for line in history:
             self.evaluations_timesteps.append(int(line["timesteps"]))
             self.evaluations_results.append(list(line["agent"]["rewards"]))
@@ -733,6 +737,7 @@ class BaselineEvalCallback(_StepAligned, EvalCallback):
         # the eval env only carries observation statistics (episodes run in the evaluation
         # script), so the parent's check that it is wrapped like the training env is moot
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._start = time.perf_counter()
 
     def _on_step(self) -> bool:
         if self.eval_freq <= 0 or self.n_calls % self.eval_freq != 0:
@@ -745,7 +750,12 @@ class BaselineEvalCallback(_StepAligned, EvalCallback):
             policy = NormalizedPolicy(self.model, self.eval_env)
         agent = self.score(policy)
         self.last_mean_reward = agent["selection_score"]
-        line = {"timesteps": int(self.num_timesteps), "agent": agent, "baseline": self.baseline}
+        line = {
+            "timesteps": int(self.num_timesteps),
+            "time_s": self._time_before + time.perf_counter() - self._start,
+            "agent": agent,
+            "baseline": self.baseline,
+        }
         with (self.run_dir / EVAL_LOG).open("a") as f:
             f.write(json.dumps(line) + "\n")
         self.evaluations_timesteps.append(self.num_timesteps)

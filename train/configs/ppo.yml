@@ -86,3 +86,23 @@ robotino_gym/SplineTracking-v1:
   vf_coef: 0.5
   max_grad_norm: 0.5
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"
+
+# PathFollowing v1, plain twist control: the same set-up as SplineTracking-v1.
+robotino_gym/PathFollowing-v1:
+  n_envs: 256
+  n_timesteps: !!float 2e7
+  policy: MlpPolicy
+  normalize: "dict(norm_obs=False, norm_reward=True)"
+  env_kwargs:
+    action: twist
+  n_steps: 64
+  batch_size: 4096
+  n_epochs: 5
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: lin_5e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"

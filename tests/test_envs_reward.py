@@ -188,3 +188,20 @@ def test_path_following_weights_make_a_faster_clock_pay_within_the_discount():
     old = dict(PATH_FOLLOWING_REWARD_WEIGHTS, progress=20.0)
     assert discounted_return(1.0, old) < discounted_return(0.0, old)
     assert discounted_return(1.0, None) > discounted_return(0.0, None)
+
+
+def test_path_following_pays_by_the_path_covered_not_by_the_time_spent():
+    """Standing still earns nothing in PathFollowing-v1; following the plan earns about one
+    step's terms per planned step, and the baseline's episode earns no more than the planned
+    steps plus the steps left at the step maximum."""
+    env = gym.make("robotino_gym/PathFollowing-v1", tasks="examples")
+    env.reset(seed=0)
+    for _ in range(20):
+        _, reward, *_ = env.step(np.zeros(3, dtype=np.float32))
+        assert reward == 0.0
+    ret, steps, info = episode(env, CascadePolicy.for_env(env), 0)
+    assert info["is_success"]
+    step_max = core.bounded_step_max(env.unwrapped.core.weights)
+    planned = info["episode_metrics"]["planned_time_s"] / env.unwrapped.config.dt
+    paced = ret - info["reward_terms"]["completion"]
+    assert 0.8 * planned <= paced / step_max <= 1.05 * planned

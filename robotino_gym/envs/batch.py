@@ -386,7 +386,7 @@ class BatchCore:
         else:
             ended = self.s_true >= self.tables.length[self.rows] - self.config.goal_tolerance
         steps_left = self._steps_left() if arrived.any() else 0.0
-        return core.bounded_reward_terms(
+        terms = core.bounded_reward_terms(
             error,
             heading_error,
             speed,
@@ -399,6 +399,14 @@ class BatchCore:
             steps_left,
             core.bounded_step_max(self.weights),
         )
+        if self.kind == "path":
+            # paid by the path covered, not by the time spent: one planned step's worth of
+            # path earns one step's terms, and standing still earns nothing
+            duration = self.tables.duration[self.rows]
+            pace = np.maximum(progress_delta, 0.0) * duration / self.config.dt
+            for name in core.BOUNDED_STEP_TERMS:
+                terms[name] = terms[name] * pace
+        return terms
 
     def _plant_step(self, applied: NDArray, dt: float) -> NDArray:
         voltage = self.config.action == "voltage"

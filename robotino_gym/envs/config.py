@@ -56,11 +56,9 @@ BOUNDED_REWARD_WEIGHTS: dict[str, float] = {
     "progress": 0.0,
     "completion": 1.0,
 }
-#: PathFollowing's bounded weights: progress pays for speed (the timing is free).
-PATH_FOLLOWING_BOUNDED_REWARD_WEIGHTS: dict[str, float] = {
-    **BOUNDED_REWARD_WEIGHTS,
-    "progress": 100.0,
-}
+#: PathFollowing's bounded weights: the same; the per-step terms are paid by the path covered
+#: (see the env docstring), and ``completion`` pays for the time saved.
+PATH_FOLLOWING_BOUNDED_REWARD_WEIGHTS: dict[str, float] = dict(BOUNDED_REWARD_WEIGHTS)
 
 
 def default_reward_weights(reward: str, kind: str) -> dict[str, float]:

@@ -181,18 +181,38 @@ _COMMON_DOC = """
 
     ## Rewards
 
-    ``r = sum_i w_i r_i`` over the named terms of :func:`robotino_gym.envs.core.reward_terms`,
-    each reported in ``info["reward_terms"]``: ``tracking = -e / 0.02 m``, ``heading =
-    -|e_phi| / 0.05 rad``, ``action_rate = -mean((a - a_prev)^2)``, ``progress = delta s / L``,
-    ``time = -dt / planned_time``, ``success = 1`` and ``failure = -1`` on the ending step, and
-    ``forfeit``: on a failing step, minus the control steps left until the time limit times
-    :func:`robotino_gym.envs.core.step_cost_bound` (the largest cost a step with a tracking
-    error below ``max_deviation`` can have). With ``forfeit`` at weight 1 (the default) ending an
-    episode early by failing never returns more than a policy that keeps its error below
-    ``max_deviation``, so an agent that does not start from the baseline (``action="twist"``)
-    cannot learn to quit. The reward uses true (not estimated) errors. Weights:
-    ``reward_weights``; the defaults are ``DEFAULT_REWARD_WEIGHTS`` and, for PathFollowing,
-    ``PATH_FOLLOWING_REWARD_WEIGHTS`` (progress 100, time 1) in :mod:`robotino_gym.envs.config`.
+    ``r = sum_i w_i r_i`` over named terms, each reported in ``info["reward_terms"]``; the
+    weights are ``reward_weights`` over the scheme's defaults. The reward uses true (not
+    estimated) errors. ``e`` is the tracking error: to the time-indexed reference in
+    SplineTracking, the path deviation in PathFollowing.
+
+    ``reward="bounded"`` (v1, the default): every per-step term lies in [0, 1]
+    (:func:`robotino_gym.envs.core.bounded_reward_terms`):
+
+    | term | value | weight |
+    |---|---|---|
+    | ``tracking`` | ``1 - e / max_deviation`` | 0.5 |
+    | ``precision`` | mean of ``exp(-e / 10 mm)`` and ``exp(-e / 2 mm)`` | 0.5 |
+    | ``heading`` | mean of ``exp(-abs(e_phi) / 0.2 rad)`` and ``exp(-abs(e_phi) / 0.02 rad)`` | 0.4 |
+    | ``rest`` | 1 while the reference runs, then ``exp(-speed / 0.01)`` (body twist in robot limits) | 0.2 |
+    | ``smoothness`` | ``1 - mean((a - a_prev)^2) / 4`` | 0.1 |
+    | ``progress`` | fraction of the path length gained | 0 |
+    | ``completion`` | on success: the steps left until the time limit times 1.7, the largest step reward | 1 |
+
+    A step thus earns 0 to 1.7: failing (which ends the episode) forfeits the rewards to come
+    and never pays, and ``completion`` makes stopping at the goal pay at least as much as
+    hovering until the time limit. In PathFollowing the per-step terms are multiplied by the
+    pace ``delta s / (L dt / planned_time)`` (1 at the planned mean speed): they are earned by
+    the path covered, not by the time spent, so standing still earns nothing, the sum over an
+    episode does not grow by going slowly, and ``completion`` pays for every step saved.
+
+    ``reward="cost"`` (v0): ``tracking = -e / 0.02 m``, ``heading = -abs(e_phi) / 0.05 rad``,
+    ``action_rate = -mean((a - a_prev)^2)``, ``progress = delta s / L``, ``time = -dt /
+    planned_time``, ``success = 1`` and ``failure = -1`` on the ending step, and ``forfeit``:
+    on a failing step, minus the control steps left until the time limit times
+    :func:`robotino_gym.envs.core.step_cost_bound`; defaults ``DEFAULT_REWARD_WEIGHTS`` and, for
+    PathFollowing, ``PATH_FOLLOWING_REWARD_WEIGHTS`` (progress 100, time 1) in
+    :mod:`robotino_gym.envs.config`.
 
     ## Starting State
 
@@ -217,8 +237,16 @@ _COMMON_DOC = """
 
     ## Version History
 
-    * v0: initial version; the ``forfeit`` term and PathFollowing's progress weight of 100
-      (from 20) were added before the first release.
+    * v1: the bounded reward (``reward="bounded"``). With v0's costs a plain agent
+      (``action="twist"``) did not learn the task: 2 M steps of PPO gave success 0.59 and
+      53 mm RMS path deviation on SplineTracking (realistic), success 0 on PathFollowing. Its
+      failing steps cost about -50,000 against -0.3 for a normal one, so rare failures
+      dominated the value targets. Agents that ended close to the goal never came to rest.
+      With v1, plain PPO agents succeed and track within millimetres (README, Results). The
+      task, observation and action are v0's.
+    * v0: the cost reward; the ``forfeit`` term and PathFollowing's progress weight of 100
+      (from 20) were added before the first release. Kept so that agents trained on it run
+      unchanged (``gym.make`` warns that v1 exists).
 """
 
 

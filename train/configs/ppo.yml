@@ -70,7 +70,7 @@ robotino_gym/PathFollowing-v0:
 # channels that are nearly constant under good driving amplifies small deviations.
 robotino_gym/SplineTracking-v1:
   n_envs: 256
-  n_timesteps: !!float 2e7
+  n_timesteps: !!float 1.2e7
   policy: MlpPolicy
   normalize: "dict(norm_obs=False, norm_reward=True)"
   env_kwargs:
@@ -90,7 +90,7 @@ robotino_gym/SplineTracking-v1:
 # PathFollowing v1, plain twist control: the same set-up as SplineTracking-v1.
 robotino_gym/PathFollowing-v1:
   n_envs: 256
-  n_timesteps: !!float 2e7
+  n_timesteps: !!float 1.2e7
   policy: MlpPolicy
   normalize: "dict(norm_obs=False, norm_reward=True)"
   env_kwargs:

@@ -69,7 +69,7 @@ def files(tmp_path_factory: pytest.TempPathFactory, short_track_file: Path) -> d
             **hp,
         }
         path = root / f"{algo}.yml"
-        path.write_text(yaml.safe_dump({ENV_ID: entry}))
+        path.write_text(yaml.safe_dump({ENV_ID: entry, ENV_ID.replace("-v0", "-v1"): entry}))
         out[algo] = path
     return out
 
@@ -218,9 +218,36 @@ def test_shipped_configs_cover_both_envs_in_zoo_layout() -> None:
             for key in ("n_envs", "n_timesteps", "env_kwargs"):
                 entry.pop(key)
             tt.algo_kwargs(entry, 3)  # every entry is understood
+    ppo = yaml.safe_load((tt.CONFIG_DIR / "ppo.yml").read_text())
+    for env_id in ("robotino_gym/SplineTracking-v1", "robotino_gym/PathFollowing-v1"):
+        entry = dict(ppo[env_id])
+        assert entry["env_kwargs"]["action"] == "twist"  # plain agents on the bounded reward
+        assert "norm_obs=False" in entry["normalize"]
+        for key in ("n_envs", "n_timesteps", "env_kwargs"):
+            entry.pop(key)
+        tt.algo_kwargs(entry, 3)
 
 
 # ---------------------------------------------------------------------------- tiny runs
+def test_tiny_run_without_observation_statistics_on_a_task_pool(
+    files: dict[str, Path], tmp_path: Path
+) -> None:
+    """norm_obs=False (the v1 configs): evaluation and the saved models work without the
+    observation statistics VecNormalize then does not keep; the log carries wall times."""
+    hp = {"normalize": "dict(norm_obs=False, norm_reward=True)"}
+    run = tt.train(_args(files, "ppo", tmp_path, env="SplineTracking-v1", hyperparams=hp,
+                         vec_env="native", task_pool=4, env_kwargs={"action": "twist"}))  # fmt: skip
+    lines = [json.loads(x) for x in (run / "evaluations.jsonl").read_text().splitlines()]
+    assert [x["timesteps"] for x in lines] == [1000, 2000]
+    assert 0.0 < lines[0]["time_s"] < lines[1]["time_s"]
+    env = gym.make("robotino_gym/SplineTracking-v1", tasks=str(files["track"]), action="twist")
+    policy = load_policy(str(run / "best" / "model.zip"), env, "ppo")
+    obs, _ = env.reset(seed=0)
+    assert policy.predict(obs, deterministic=True)[0].shape == (3,)
+    with pytest.raises(ValueError, match="task_pool"):
+        tt.train(_args(files, "ppo", tmp_path, vec_env="dummy", task_pool=4))
+
+
 @pytest.mark.parametrize(
     ("algo", "vec_env"), [("ppo", "native"), ("sac", "dummy"), ("td3", "native")]
 )

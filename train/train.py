@@ -745,7 +745,8 @@ class BaselineEvalCallback(_StepAligned, EvalCallback):
         train_norm = self.model.get_vec_normalize_env()
         policy: Any = self.model
         if train_norm is not None:  # freeze the current statistics into the eval wrapper
-            self.eval_env.obs_rms = copy.deepcopy(train_norm.obs_rms)
+            if train_norm.norm_obs:  # without it, VecNormalize keeps no observation statistics
+                self.eval_env.obs_rms = copy.deepcopy(train_norm.obs_rms)
             self.eval_env.ret_rms = copy.deepcopy(train_norm.ret_rms)
             policy = NormalizedPolicy(self.model, self.eval_env)
         agent = self.score(policy)
@@ -964,7 +965,12 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
         _print(f"baseline on the evaluation tracks: {describe(baseline)}")
         eval_env = make_vec(cfg.env_id, cfg.eval_env_kwargs, 1, seed)
         if normalize is not None:
-            eval_env = VecNormalize(eval_env, training=False, norm_reward=False)
+            eval_env = VecNormalize(
+                eval_env,
+                training=False,
+                norm_obs=normalize.get("norm_obs", True),
+                norm_reward=False,
+            )
         own.append(
             BaselineEvalCallback(
                 eval_env,

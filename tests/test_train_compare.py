@@ -14,7 +14,7 @@ from robotino_gym.metrics import METRIC_UNITS, cvar
 from train import compare
 from train import train as tt
 
-ENV_ID = "robotino_gym/SplineTracking-v0"
+ENV_ID = "robotino_gym/SplineTracking-v1"
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +77,10 @@ def test_comparison_outputs(runs: tuple[list[Path], Path], tmp_path: Path) -> No
 
     saved = json.loads((out / "comparison.json").read_text())
     assert saved == json.loads(json.dumps(result))
-    assert set(saved) == {"settings", "notes", "conditions"}
+    assert set(saved) == {"settings", "notes", "conditions", "learning_curves", "curves_plot"}
+    (curves,) = saved["learning_curves"].values()  # both runs form one group
+    assert len(curves["runs"]) == 2 and curves["runs"][0]["steps"] == [1000]
+    assert curves["runs"][0]["minutes"][0] > 0 and Path(saved["curves_plot"]).is_file()
     assert saved["notes"] == []  # trained and compared with the same library
     assert [c["disturbances"] for c in saved["conditions"]] == ["none", "realistic"]
     episodes = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
@@ -94,7 +97,7 @@ def test_comparison_outputs(runs: tuple[list[Path], Path], tmp_path: Path) -> No
             st = p["stats"]
             assert set(METRIC_UNITS) <= set(st["metrics"])
             assert {"mean", "std", "n"} == set(st["metrics"]["rms_path_error_mm"])
-            name = f"SplineTracking-v0__{cond['disturbances']}"
+            name = f"SplineTracking-v1__{cond['disturbances']}"
             mine = [e for e in episodes if e["condition"] == name and e["policy"] == p["label"]]
             assert len(mine) == st["episodes"]
             maxima = [e["max_path_error_mm"] for e in mine]
@@ -119,14 +122,37 @@ def test_comparison_outputs(runs: tuple[list[Path], Path], tmp_path: Path) -> No
         assert none_base[key]["std"] == pytest.approx(0.0, abs=1e-9)
 
     md = (out / "comparison.md").read_text()
-    assert "## SplineTracking-v0, disturbances: none" in md
-    assert "## SplineTracking-v0, disturbances: realistic" in md
+    assert "## SplineTracking-v1, disturbances: none" in md
+    assert "## SplineTracking-v1, disturbances: realistic" in md
     assert "| metric | baseline | ppo residual |" in md
     for row in ("| success rate |", "| CVaR10 max path error [mm] |", "| track | baseline |"):
         assert row in md
     assert "| rms_path_error_mm [mm] |" in md and "Over training seeds" in md
     rms_row = next(line for line in md.splitlines() if line.startswith("| rms_path_error_mm [mm]"))
     assert rms_row.count("±") == 2
+
+
+def test_a_tuned_follower_drives_beside_the_baseline(
+    runs: tuple[list[Path], Path], tmp_path: Path
+) -> None:
+    folders, track = runs
+    settings = tmp_path / "tuned" / "best.json"
+    settings.parent.mkdir()
+    settings.write_text(json.dumps({"env_kwargs": {"k_p": 20.0, "v_max": 0.6, "tasks": "x"}}))
+    out = tmp_path / "cmp"
+    result = compare.main(["--runs", str(folders[0]), "--tracks", str(track), "--episodes", "1",
+                           "--followers", str(settings), "--out", str(out), "--no-plots"])  # fmt: skip
+    base, tuned, agent = result["conditions"][0]["policies"]
+    assert (tuned["label"], tuned["kind"]) == ("tuned follower (tuned)", "baseline")
+    assert tuned["env_kwargs"] == base["env_kwargs"] | {"k_p": 20.0, "v_max": 0.6}
+    assert agent["baseline"] == "baseline"
+    # the higher gain follows the path more closely: the settings reached the follower
+    assert tuned["stats"]["metrics"]["rms_path_error_mm"]["mean"] < (
+        0.5 * base["stats"]["metrics"]["rms_path_error_mm"]["mean"]
+    )
+    settings.write_text("{}")
+    with pytest.raises(ValueError, match="followers"):
+        compare.main(["--runs", str(folders[0]), "--followers", str(settings), "--out", str(out)])
 
 
 def test_a_changed_preset_is_reported(runs: tuple[list[Path], Path], tmp_path: Path) -> None:

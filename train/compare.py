@@ -88,6 +88,10 @@ class Args:
     env_kwargs: dict = field(default_factory=dict)
     """JSON object of EnvConfig fields applied to every policy's env after the run's settings
     and --disturbances, e.g. '{"latency_steps": 2}'."""
+    followers: list[str] = field(default_factory=list)
+    """Settings files of tuned classical followers (``best.json`` of ``python -m baselines.tune``,
+    or any JSON object with an ``env_kwargs`` entry): each adds a row that drives the baseline
+    with those env settings (profile, v_max, a_max, k_p, ...) beside the baseline."""
     model: str = field(default="best", metadata={"choices": ("best", "final")})
     """Which model of each run: the best on the held-out tracks during training, or the final."""
     out: str = "comparison"
@@ -121,6 +125,31 @@ class Policy:
             return [("baseline", "baseline")]
         name = BEST_MODEL if model == "best" else FINAL_MODEL
         return [(str(Path(run) / name), Path(run).name) for run in self.runs]
+
+
+def follower_policies(files: Sequence[str], baselines: Sequence[Policy]) -> list[Policy]:
+    """One classical row per settings file and baseline: the baseline's env settings with the
+    file's ``env_kwargs`` over them (the tuned follower drives the same tasks)."""
+    rows = []
+    for file in files:
+        path = Path(file)
+        try:
+            settings = json.loads(path.read_text())["env_kwargs"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(
+                f"followers: {file!r} is not a JSON file with an 'env_kwargs' object ({exc})"
+            ) from None
+        if not isinstance(settings, dict):
+            raise ValueError(f"followers: 'env_kwargs' of {file!r} must be an object")
+        settings = {k: v for k, v in settings.items() if k not in ("tasks", "disturbances")}
+        for base in baselines:
+            label = f"tuned follower ({path.parent.name or path.stem})"
+            if len(baselines) > 1:
+                label += f" / {base.label}"
+            rows.append(
+                dataclasses.replace(base, label=label, env_kwargs=base.env_kwargs | settings)
+            )
+    return rows
 
 
 def _canonical(value: Any) -> str:
@@ -526,8 +555,9 @@ def compare(args: Args) -> dict[str, Any]:
     conditions = []
     for disturbances in args.disturbances or [None]:
         baselines, agents = group_runs(args.runs, disturbances, args.model, args.env_kwargs)
+        followers = follower_policies(args.followers, baselines)
         by_env: dict[str, list[Policy]] = {}
-        for p in (*baselines, *agents):
+        for p in (*baselines, *followers, *agents):
             by_env.setdefault(p.env_id, []).append(p)
         for env_id, policies in by_env.items():
             setting = disturbances or "+".join(

@@ -5,6 +5,8 @@
 * :mod:`baselines.evaluate`: ``python -m baselines.evaluate``; reusable :func:`run_episodes`,
   :func:`summarise` and :func:`load_policy` for scoring any policy on the environments.
 * :mod:`baselines.report`: tables and pictures of evaluation results.
+* :mod:`baselines.tune`: ``python -m baselines.tune``, the fastest settings of the classical
+  path follower within 20 mm, against the time-optimal bound.
 """
 
 from baselines.policy import (

@@ -14,6 +14,7 @@ _EXTRA_OF = {
     "tqdm": "train",
     "rich": "train",
     "yaml": "train",
+    "optuna": "tune",
 }
 
 

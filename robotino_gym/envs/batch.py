@@ -89,6 +89,7 @@ class BatchCore:
             v_max=config.v_max,
             a_max=config.a_max,
             profile=config.profile,
+            a_lat_max=config.a_lat_max,
             reparam=config.reparam,
             randomize_facings=config.randomize_facings,
             clearance=config.clearance,

@@ -168,6 +168,9 @@ class EnvConfig:
     """Maximum path acceleration [m/s^2], number or range; ``None``: the track's own (0.35)."""
     profile: str = "sinoid"
     """Velocity profile: ``"sinoid"`` (thesis), ``"ramp"`` or ``"curvature"``."""
+    a_lat_max: float | None = None
+    """Lateral-acceleration limit of the ``"curvature"`` profile [m/s^2], 0.001 to 20;
+    ``None``: the profile's default (0.5). Only valid with ``profile="curvature"``."""
     reparam: str = "exact"
     """Arc-length re-parametrisation of the spline: ``"exact"`` or ``"thesis"``."""
     action: str = "twist"
@@ -247,6 +250,13 @@ class EnvConfig:
             _range_or_number("v_max", self.v_max, 1e-3, 1.0)
         if self.a_max is not None:
             _range_or_number("a_max", self.a_max, 1e-3, 5.0)
+        if self.a_lat_max is not None:
+            _in_range("a_lat_max", self.a_lat_max, 1e-3, 20.0)
+            if self.profile != "curvature":
+                raise ValueError(
+                    f"a_lat_max is a setting of profile='curvature' only, got "
+                    f"profile={self.profile!r}; leave a_lat_max None or use profile='curvature'"
+                )
         _in_range("max_deviation", self.max_deviation, 1e-3, 10.0)
         _in_range("goal_tolerance", self.goal_tolerance, 1e-4, 1.0)
         _in_range("rest_speed", self.rest_speed, 1e-5, 1.0)

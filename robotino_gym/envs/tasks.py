@@ -56,16 +56,30 @@ class Episode:
 
 
 def make_reference(
-    waypoints: Any, v_max: float, a_max: float, profile: str, reparam: str = "exact"
+    waypoints: Any,
+    v_max: float,
+    a_max: float,
+    profile: str,
+    reparam: str = "exact",
+    a_lat_max: float | None = None,
 ) -> ReferenceTrajectory:
-    """Spline through ``waypoints``, the named velocity profile along it, and their reference."""
+    """Spline through ``waypoints``, the named velocity profile along it, and their reference.
+
+    ``a_lat_max`` is the curvature profile's lateral-acceleration limit [m/s^2] (``None``: its
+    default); other profiles take none.
+    """
+    if a_lat_max is not None and profile != "curvature":
+        raise ValueError(
+            f"a_lat_max is a setting of profile='curvature' only, got profile={profile!r}"
+        )
     path = SplinePath(waypoints, reparam=reparam)
     if profile == "sinoid":
         prof = SinoidProfile(path.length, v_max, a_max)
     elif profile == "ramp":
         prof = RampProfile(path.length, v_max, a_max)
     elif profile == "curvature":
-        prof = CurvatureLimitedProfile(path, v_max, a_max)
+        lateral = {} if a_lat_max is None else {"a_lat_max": a_lat_max}
+        prof = CurvatureLimitedProfile(path, v_max, a_max, **lateral)
     else:
         raise ValueError(f"profile must be one of ['sinoid', 'ramp', 'curvature'], got {profile!r}")
     return ReferenceTrajectory(path, prof)
@@ -97,10 +111,12 @@ class TaskSource:
         reparam: str,
         randomize_facings: bool,
         clearance: float,
+        a_lat_max: float | None = None,
     ) -> None:
         self.v_max = v_max
         self.a_max = a_max
         self.profile = profile
+        self.a_lat_max = a_lat_max
         self.reparam = reparam
         self.randomize_facings = randomize_facings
         self.clearance = clearance
@@ -159,12 +175,16 @@ class TaskSource:
             task = random_task(field, rng, clearance=self.clearance)
             v = _draw(DEFAULT_V_MAX if self.v_max is None else self.v_max, rng)
             a = _draw(DEFAULT_A_MAX if self.a_max is None else self.a_max, rng)
-            reference = make_reference(task.waypoints, v, a, self.profile, self.reparam)
+            reference = make_reference(
+                task.waypoints, v, a, self.profile, self.reparam, self.a_lat_max
+            )
             return Episode(f"{task.start}->{task.goal}", field, reference, v, a)
         chosen = self._pick(rng, track)
         v = _draw(chosen.v_max if self.v_max is None else self.v_max, rng)
         a = _draw(chosen.a_max if self.a_max is None else self.a_max, rng)
-        reference = make_reference(chosen.waypoints, v, a, self.profile, self.reparam)
+        reference = make_reference(
+            chosen.waypoints, v, a, self.profile, self.reparam, self.a_lat_max
+        )
         return Episode(chosen.name, self.field, reference, v, a)
 
     def _pick(self, rng: np.random.Generator, track: int | str | None) -> Track:

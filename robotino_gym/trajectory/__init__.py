@@ -4,7 +4,9 @@ from robotino_gym.trajectory.profiles import (
     CurvatureLimitedProfile,
     RampProfile,
     SinoidProfile,
+    TimeOptimalProfile,
     VelocityProfile,
+    time_optimal_profile,
 )
 from robotino_gym.trajectory.reference import ReferenceTrajectory, TrajectorySample
 from robotino_gym.trajectory.spline import SplinePath
@@ -15,6 +17,8 @@ __all__ = [
     "ReferenceTrajectory",
     "SinoidProfile",
     "SplinePath",
+    "TimeOptimalProfile",
     "TrajectorySample",
     "VelocityProfile",
+    "time_optimal_profile",
 ]

@@ -8,12 +8,15 @@ with s = length exactly. NaN or inf times raise ValueError.
 * :class:`RampProfile` - the thesis' comparison case, a trapezoid with constant acceleration.
 * :class:`CurvatureLimitedProfile` - beyond the thesis (its limitation 6.3): the speed is also
   bounded along the path by lateral acceleration, wheel speeds and yaw rate.
+
+:func:`time_optimal_profile` is not a reference but a bound: the fastest transport any controller
+could reach along a path under the wheel-speed and path-acceleration limits.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
@@ -23,7 +26,14 @@ from numpy.typing import ArrayLike, NDArray
 if TYPE_CHECKING:
     from robotino_gym.trajectory.spline import SplinePath
 
-__all__ = ["CurvatureLimitedProfile", "RampProfile", "SinoidProfile", "VelocityProfile"]
+__all__ = [
+    "CurvatureLimitedProfile",
+    "RampProfile",
+    "SinoidProfile",
+    "TimeOptimalProfile",
+    "VelocityProfile",
+    "time_optimal_profile",
+]
 
 # Defaults of the curvature-limited profile (robot constants, SPEC sections 2 and 5).
 WHEEL_DIRECTIONS = (150.0, 270.0, 30.0)  # [deg] drive directions Theta_j (2.12-2.14)
@@ -629,3 +639,167 @@ class CurvatureLimitedProfile:
         t, i, tau, _ = self._locate(t)
         a = self._dv[i] / self._T[i] * (1.0 - np.cos(2.0 * np.pi * tau))
         return np.where(t >= self._duration, 0.0, a)
+
+
+# ------------------------------------------------------------------ time-optimal bound
+@dataclass(frozen=True, eq=False)
+class TimeOptimalProfile:
+    """Result of :func:`time_optimal_profile`: the fastest speed along the arc-length grid.
+
+    Attributes
+    ----------
+    s
+        Grid nodes along the path, ``0`` to ``length`` [m], uniformly spaced.
+    v
+        Path speed at the nodes [m/s], 0 at both ends.
+    limit
+        Velocity limit curve at the nodes [m/s] (``inf`` where nothing bounds the speed).
+    t
+        Time at which the profile passes each node [s]; ``t[-1]`` is the duration.
+    a_max
+        Path acceleration limit used [m/s^2].
+    """
+
+    s: NDArray = field(repr=False)
+    v: NDArray = field(repr=False)
+    limit: NDArray = field(repr=False)
+    t: NDArray = field(repr=False)
+    a_max: float
+
+    @property
+    def length(self) -> float:
+        """Path length [m]."""
+        return float(self.s[-1])
+
+    @property
+    def duration(self) -> float:
+        """Shortest transport time from rest to rest [s]."""
+        return float(self.t[-1])
+
+    @property
+    def v_peak(self) -> float:
+        """Highest speed at a node [m/s]."""
+        return float(np.max(self.v))
+
+
+def time_optimal_profile(
+    path: SplinePath,
+    a_max: float,
+    wheel_speed_max: float = WHEEL_SPEED_MAX,
+    *,
+    v_max: float | None = None,
+    wheel_directions: tuple[float, ...] = WHEEL_DIRECTIONS,
+    wheel_distance: float = WHEEL_DISTANCE,
+    grid_step: float = 0.005,
+) -> TimeOptimalProfile:
+    """Time-optimal path speed from rest to rest under wheel-speed and acceleration limits.
+
+    With the heading along the tangent the body twist is (u, v, w) = s_dot (|r'|, 0, phi'), with
+    phi' = heading_rate(s) (the curvature for the exact parametrisation), so the yaw rate is
+    curvature x speed and wheel j turns at q_j = s_dot (cos(Theta_j) |r'| + l phi') (2.11). The
+    bounds are
+
+    * wheels: |q_j| <= wheel_speed_max for each wheel j, which gives the velocity limit curve
+      s_dot <= wheel_speed_max / max_j |cos(Theta_j) |r'| + l phi'|,
+    * translation (only if ``v_max`` is given): s_dot |r'| <= v_max,
+    * path acceleration: |s_ddot| <= a_max.
+
+    Nothing else is bounded (no jerk, lateral-acceleration or motor-torque limit), so the result is
+    a lower bound of the transport time of any controller that respects these limits.
+
+    Method: the phase-plane ("velocity limit curve") forward-backward pass on a uniform
+    arc-length grid. The limit curve is sampled at the nodes and the cell midpoints; each cell
+    is capped by its smallest sample, each node by its two cells' caps. The forward pass
+    v_{i+1}^2 = min(cap_{i+1}^2, v_i^2 + 2 a_max ds) from v_0 = 0, then the backward pass
+    v_i^2 = min(v_i^2, v_{i+1}^2 + 2 a_max ds) to v_n = 0 (both as exact min-plus scans). Within a
+    cell the fastest motion between its end speeds under its cap is bang-cruise-bang: accelerate
+    at a_max, cruise at the cap if it is reached, brake at a_max; its time is taken in closed form,
+    so the result is exact (for any grid) wherever the limit curve is constant, e.g. a straight
+    line: t = 2 sqrt(L / a_max) when the top speed is not reached, the trapezoid
+    t = L / v + v / a_max when it is.
+
+    Parameters
+    ----------
+    path
+        The path (its ``derivatives`` and ``length`` are used), e.g. a
+        :class:`~robotino_gym.trajectory.SplinePath`.
+    a_max
+        Path acceleration limit |s_ddot| [m/s^2], > 0.
+    wheel_speed_max
+        Wheel surface speed limit [m/s], > 0 (default :data:`WHEEL_SPEED_MAX`; the robot's nominal
+        value is ``RobotinoParams().max_wheel_speed``, 0.942 m/s).
+    v_max
+        Optional translational speed limit [m/s], > 0; ``None``: only the wheels bound the speed.
+    wheel_directions
+        Drive directions Theta_j of the wheels [deg] (SPEC 2: 150, 270, 30).
+    wheel_distance
+        Centre-to-wheel distance l [m], > 0 (SPEC 5: 0.132).
+    grid_step
+        Largest spacing of the arc-length grid [m], > 0 (at least 16 and at most 2 * 10^6 cells).
+
+    Returns
+    -------
+    TimeOptimalProfile
+        Grid, speeds, limit curve and node times; ``.duration`` is the bound [s].
+
+    Raises
+    ------
+    ValueError
+        If a limit, ``grid_step`` or the path length is not a positive finite number, or
+        ``wheel_directions`` is not a non-empty sequence of finite angles.
+    """
+    a = _positive("a_max", a_max)
+    w_max = _positive("wheel_speed_max", wheel_speed_max)
+    v_cap = None if v_max is None else _positive("v_max", v_max)
+    l_wheel = _positive("wheel_distance", wheel_distance)
+    step = _positive("grid_step", grid_step)
+    try:
+        directions = np.asarray(wheel_directions, dtype=float)
+    except (TypeError, ValueError):
+        directions = np.full(0, np.nan)
+    if directions.ndim != 1 or directions.size == 0 or not np.isfinite(directions).all():
+        raise ValueError(
+            f"wheel_directions must be a non-empty sequence of finite angles [deg], "
+            f"got {wheel_directions!r}"
+        )
+    length = _positive("path.length", path.length)
+    cells = int(np.clip(math.ceil(length / step), 16, 2_000_000))
+    ds = length / cells
+    samples = np.linspace(0.0, length, 2 * cells + 1)  # nodes and cell midpoints
+
+    _, r1, r2 = path.derivatives(samples)
+    g2 = r1[..., 0] ** 2 + r1[..., 1] ** 2
+    g = np.sqrt(g2)
+    phi_rate = (r1[..., 0] * r2[..., 1] - r1[..., 1] * r2[..., 0]) / g2  # heading_rate(s)
+    with np.errstate(divide="ignore"):
+        limit = np.full(samples.shape, np.inf)
+        for c in np.cos(np.deg2rad(directions)):  # (2.11) with u = s_dot g, v = 0, w = s_dot phi'
+            limit = np.minimum(limit, w_max / np.abs(c * g + l_wheel * phi_rate))
+        if v_cap is not None:
+            limit = np.minimum(limit, v_cap / g)
+
+    cap = np.minimum(np.minimum(limit[:-1:2], limit[1::2]), limit[2::2])  # per cell
+    node_cap = np.minimum(np.append(cap, np.inf), np.insert(cap, 0, np.inf))  # per node
+    # squared speeds: w_{i+1} = min(B_{i+1}, w_i + c) with w_0 = B_0 = 0 is the min-plus scan
+    # w_i = i c + min_{k <= i} (B_k - k c); the same backwards from w_n = 0
+    bound = np.square(node_cap)
+    bound[0] = bound[-1] = 0.0
+    c = 2.0 * a * ds
+    k = np.arange(cells + 1, dtype=float)
+    w = np.minimum.accumulate(bound - k * c) + k * c
+    back = (np.minimum.accumulate((w - k[::-1] * c)[::-1]) + k * c)[::-1]  # index j from the end
+    w = np.minimum(w, back)
+    v = np.sqrt(np.maximum(w, 0.0))
+
+    # per cell: accelerate from v0, cruise at vp (the cap, if the cell is long enough to reach
+    # it), brake to v1; vp^2 <= (v0^2 + v1^2) / 2 + a ds, the meeting point without a cruise
+    v0, v1 = v[:-1], v[1:]
+    w0, w1 = w[:-1], w[1:]
+    peak = np.sqrt(np.maximum(0.5 * (w0 + w1) + a * ds, 0.0))
+    vp = np.maximum(np.minimum(cap, peak), np.maximum(v0, v1))
+    cruise = np.maximum(ds - (2.0 * vp**2 - w0 - w1) / (2.0 * a), 0.0)
+    dt = (2.0 * vp - v0 - v1) / a + np.divide(cruise, vp, out=np.zeros_like(cruise), where=vp > 0.0)
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    return TimeOptimalProfile(
+        s=np.linspace(0.0, length, cells + 1), v=v, limit=limit[::2], t=t, a_max=a
+    )

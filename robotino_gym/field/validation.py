@@ -22,13 +22,21 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from robotino_gym.envs.tasks import DEFAULT_A_MAX, DEFAULT_V_MAX
 from robotino_gym.field.llsf import ROBOT_RADIUS, LLSFField
 from robotino_gym.field.planner import random_task
 from robotino_gym.field.tracks import Track, check_track, save_tracks
 
-__all__ = ["VALIDATION_COUNT", "VALIDATION_SEED", "draw_validation_tracks", "main"]
+__all__ = [
+    "VALIDATION_COUNT",
+    "VALIDATION_SEED",
+    "draw_validation_tracks",
+    "keeps_clearance",
+    "main",
+    "round_waypoints",
+]
 
 VALIDATION_SEED = 0
 VALIDATION_COUNT = 10
@@ -36,6 +44,33 @@ CLEARANCE = 0.05  # [m], the planner's and EnvConfig's default
 SPLINE_MARGIN = 0.5  # the planner's default
 DECIMALS = 4  # waypoints rounded to 0.1 mm
 PACKAGED_FILE = Path(__file__).parent / "data" / "validation.json"
+
+
+def round_waypoints(waypoints: ArrayLike) -> NDArray[np.float64]:
+    """Waypoints ``(n, 2)`` [m] rounded to 0.1 mm as the track files hold them (no -0.0)."""
+    return np.round(np.asarray(waypoints, dtype=float), DECIMALS) + 0.0
+
+
+def keeps_clearance(
+    track: Track, field: LLSFField | None = None, clearance: float = CLEARANCE
+) -> bool:
+    """Whether the track's spline keeps the planner's spline clearance from a layout.
+
+    Parameters
+    ----------
+    track:
+        The track to test.
+    field:
+        The layout; default the default :class:`LLSFField`, on which track sources are driven.
+    clearance:
+        The planner's clearance [m]; the spline must stay
+        ``ROBOT_RADIUS + SPLINE_MARGIN * clearance`` from every wall and machine.
+    """
+    try:
+        check_track(track, field, robot_radius=ROBOT_RADIUS + SPLINE_MARGIN * clearance)
+    except ValueError:
+        return False
+    return True
 
 
 def draw_validation_tracks(seed: int = VALIDATION_SEED, n: int = VALIDATION_COUNT) -> list[Track]:
@@ -65,13 +100,9 @@ def draw_validation_tracks(seed: int = VALIDATION_SEED, n: int = VALIDATION_COUN
         name = f"{task.start}_to_{task.goal}"
         if any(t.name == name for t in tracks):
             continue
-        waypoints = np.round(task.path.waypoints, DECIMALS) + 0.0  # + 0.0: no -0.0
-        track = Track(name, waypoints, DEFAULT_V_MAX, DEFAULT_A_MAX)
-        try:
-            check_track(track, default, robot_radius=ROBOT_RADIUS + SPLINE_MARGIN * CLEARANCE)
-        except ValueError:
-            continue
-        tracks.append(track)
+        track = Track(name, round_waypoints(task.path.waypoints), DEFAULT_V_MAX, DEFAULT_A_MAX)
+        if keeps_clearance(track, default):
+            tracks.append(track)
     return tracks
 
 

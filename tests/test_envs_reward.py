@@ -191,17 +191,22 @@ def test_path_following_weights_make_a_faster_clock_pay_within_the_discount():
 
 
 def test_path_following_pays_by_the_path_covered_not_by_the_time_spent():
-    """Standing still earns nothing in PathFollowing-v1; following the plan earns about one
-    step's terms per planned step, and the baseline's episode earns no more than the planned
-    steps plus the steps left at the step maximum."""
+    """PathFollowing-v1: standing still earns at most half a step, and nothing once the planned
+    time is over; the baseline's episode earns about one step per planned step, plus the
+    completion."""
     env = gym.make("robotino_gym/PathFollowing-v1", tasks="examples")
     env.reset(seed=0)
-    for _ in range(20):
-        _, reward, *_ = env.step(np.zeros(3, dtype=np.float32))
-        assert reward == 0.0
+    core_ = env.unwrapped.core
+    step_max = core.bounded_step_max(core_.weights)
+    still = np.zeros(3, dtype=np.float32)
+    while core_.tau[0] + core_.config.dt < core_.tables.duration[core_.rows[0]]:
+        _, reward, terminated, truncated, _ = env.step(still)
+        assert 0.0 < reward <= 0.5 * step_max + 1e-12
+    for _ in range(20):  # the planned time is over
+        _, reward, terminated, truncated, _ = env.step(still)
+        assert reward == 0.0 and not (terminated or truncated)
     ret, steps, info = episode(env, CascadePolicy.for_env(env), 0)
     assert info["is_success"]
-    step_max = core.bounded_step_max(env.unwrapped.core.weights)
     planned = info["episode_metrics"]["planned_time_s"] / env.unwrapped.config.dt
     paced = ret - info["reward_terms"]["completion"]
     assert 0.8 * planned <= paced / step_max <= 1.05 * planned

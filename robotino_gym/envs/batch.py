@@ -401,12 +401,16 @@ class BatchCore:
             core.bounded_step_max(self.weights),
         )
         if self.kind == "path":
-            # paid by the path covered, not by the time spent: one planned step's worth of
-            # path earns one step's terms, and standing still earns nothing
+            # on the way, half of each step's terms is paid only at the planned pace or faster
+            # (driving slower than planned earns less, not more) and the other half only within
+            # the planned time (waiting short of the goal earns nothing then); at the end of the
+            # path the terms are paid in full, the rest term asking for a stop at the goal
             duration = self.tables.duration[self.rows]
-            pace = np.maximum(progress_delta, 0.0) * duration / self.config.dt
+            pace = np.clip(progress_delta * duration / self.config.dt, 0.0, 1.0)
+            floor = np.where(self.tau < duration, 0.5, 0.0)
+            factor = np.where(ended, 1.0, floor + 0.5 * pace)
             for name in core.BOUNDED_STEP_TERMS:
-                terms[name] = terms[name] * pace
+                terms[name] = terms[name] * factor
         return terms
 
     def _plant_step(self, applied: NDArray, dt: float) -> NDArray:

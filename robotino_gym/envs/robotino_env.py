@@ -201,10 +201,13 @@ _COMMON_DOC = """
 
     A step thus earns 0 to 1.7: failing (which ends the episode) forfeits the rewards to come
     and never pays, and ``completion`` makes stopping at the goal pay at least as much as
-    hovering until the time limit. In PathFollowing the per-step terms are multiplied by the
-    pace ``delta s / (L dt / planned_time)`` (1 at the planned mean speed): they are earned by
-    the path covered, not by the time spent, so standing still earns nothing, the sum over an
-    episode does not grow by going slowly, and ``completion`` pays for every step saved.
+    hovering until the time limit. In PathFollowing the per-step terms are paid by the path
+    covered, not by the time spent: on the way, each is multiplied by ``h + p / 2`` with the pace
+    ``p = min(delta s / (L dt / planned_time), 1)`` (1 at the planned mean speed or faster) and
+    ``h = 1/2`` within the planned time, 0 after it; once the robot has reached the end of the
+    path they are paid in full. Driving slower than planned thus earns less, not more, waiting
+    short of the goal after the planned time earns nothing, and ``completion`` pays for every
+    step saved.
 
     ``reward="cost"`` (v0): ``tracking = -e / 0.02 m``, ``heading = -abs(e_phi) / 0.05 rad``,
     ``action_rate = -mean((a - a_prev)^2)``, ``progress = delta s / L``, ``time = -dt /

@@ -78,6 +78,7 @@ ACTION_MEANING_FIELDS = (
     "preview_time",
     "preview_distance",
     "max_deviation",
+    "history",
 )
 RECORDS_FILE = "episodes.jsonl"
 #: Half-width of the arc-length window of the nearest-point search [m] (as the env's).

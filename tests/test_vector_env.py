@@ -29,6 +29,7 @@ def test_make_vec_uses_native_batch_env():
         {"tasks": "examples"},
         {"tasks": "llsf", "disturbances": "realistic"},
         {"tasks": "examples", "plant": "motor", "disturbances": "realistic", "action": "residual"},
+        {"tasks": "examples", "disturbances": "realistic", "history": 3},
     ],
 )
 def test_sub_env_equals_single_env(env_id, kwargs):

@@ -107,7 +107,8 @@ class BatchCore:
             options = {"inner_rate": config.inner_rate, "slip": d.wheel_slip}
         self.nominal_plant = make_plant(config.plant, self.params, **options)
         self.action_dim = 4 if (kind == "path" and config.action == "residual") else 3
-        self.obs_dim = core.observation_size(config.preview_points, self.action_dim)
+        self.frame_dim = core.observation_size(config.preview_points, self.action_dim)
+        self.obs_dim = (config.history + 1) * self.frame_dim
         self.uses_odometry = d.uses_odometry
         self.localisation = (
             LaserLocalisation(
@@ -156,6 +157,8 @@ class BatchCore:
         self.arrival_time = np.full(n, np.nan)
         self.collision = np.zeros(n, dtype=bool)
         self.done = np.ones(n, dtype=bool)
+        # with a history: the frames of the last history + 1 steps, most recent first
+        self.frames = np.zeros((n, self.config.history + 1, self.frame_dim), dtype=np.float32)
         self.metrics = MetricsAccumulator((n,))
         self.reward_terms: dict[str, NDArray] = {k: np.zeros(n) for k in self.weights}
         if self.randomised:
@@ -259,6 +262,8 @@ class BatchCore:
             terms[m] = 0.0
         self._update_path(m)
         self._update_reference(m)
+        if cfg.history:
+            self.frames[idx] = self._frame(idx)[:, None]
 
     def _sample_task(self, i: int, rng: np.random.Generator, track: Any) -> Episode:
         field = None
@@ -362,7 +367,12 @@ class BatchCore:
         reward = core.total_reward(terms, self.weights)
         self.prev_action = a
         self.done = terminated | truncated
-        return self.observe(), reward, terminated, truncated
+        obs = self._frame(slice(None))
+        if cfg.history:
+            self.frames[:, 1:] = self.frames[:, :-1]
+            self.frames[:, 0] = obs
+            obs = self.frames.reshape(self.n, self.obs_dim).copy()
+        return obs, reward, terminated, truncated
 
     def _steps_left(self) -> NDArray[np.float64]:
         """Control steps left until each robot's time limit."""
@@ -504,10 +514,18 @@ class BatchCore:
     # ------------------------------------------------------------------ observation, reports
     def observe(self, mask: NDArray[np.bool_] | None = None) -> NDArray[np.float32]:
         """The observation ``(N, obs_dim)`` of every robot, or ``(M, obs_dim)`` of those in
-        ``mask`` (layout: env docstring)."""
+        ``mask``: the current frame (layout: env docstring) followed by the ``history`` frames
+        before it, most recent first. With a history these are the frames stored by the last
+        :meth:`step` or :meth:`reset`; observing does not move them on."""
+        sel = slice(None) if mask is None else np.flatnonzero(mask)
+        if not self.config.history:
+            return self._frame(sel)
+        return self.frames[sel].reshape(-1, self.obs_dim).copy()
+
+    def _frame(self, sel: slice | NDArray[np.intp]) -> NDArray[np.float32]:
+        """The current observation frame ``(M, frame_dim)`` of the robots ``sel``."""
         cfg = self.config
         k = cfg.preview_points
-        sel = slice(None) if mask is None else np.flatnonzero(mask)
         rows = self.rows[sel]
         est = self.measured_pose[sel]
         tau, s_est = self.tau[sel], self.s_est[sel]

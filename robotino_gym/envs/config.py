@@ -187,6 +187,11 @@ class EnvConfig:
     """Spacing of the preview points in time [s] (SplineTracking)."""
     preview_distance: float = 0.1
     """Spacing of the preview points in arc length [m] (PathFollowing)."""
+    history: int = 0
+    """Previous observations appended to the current one, 0 to 16 (frame stacking): with
+    ``history=k`` the observation is the current one followed by the ``k`` before it, most
+    recent first, ``k + 1`` times as long; at a reset the past slots hold the reset
+    observation. 0 (default): the current observation only."""
     disturbances: str = "none"
     """Disturbance preset, ``"none"`` or ``"realistic"``; items can be overridden one by one."""
     param_spread: float | None = None
@@ -244,6 +249,8 @@ class EnvConfig:
             raise ValueError(
                 f"preview_points must be an int in [0, 50], got {self.preview_points!r}"
             )
+        if not _is_int(self.history) or not 0 <= self.history <= 16:
+            raise ValueError(f"history must be an int in [0, 16], got {self.history!r}")
         _in_range("preview_time", self.preview_time, 1e-3, 10.0)
         _in_range("preview_distance", self.preview_distance, 1e-3, 10.0)
         if self.v_max is not None:

@@ -179,6 +179,9 @@ _COMMON_DOC = """
     | 11+3K | progress, 0 to 1 | - | - |
     | 12+3K ... | previous action | - | - |
 
+    With ``history=k > 0`` the observation is this vector followed by the ``k`` previous ones,
+    most recent first (``k + 1`` times as long; at reset the past slots hold the reset one).
+
     ## Rewards
 
     ``r = sum_i w_i r_i`` over named terms, each reported in ``info["reward_terms"]``; the

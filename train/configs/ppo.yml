@@ -87,7 +87,12 @@ robotino_gym/SplineTracking-v1:
   max_grad_norm: 0.5
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"
 
-# PathFollowing v1, plain twist control: the same set-up as SplineTracking-v1.
+# PathFollowing v1, plain twist control: the same set-up as SplineTracking-v1, with the episode
+# failing beyond 5 cm from the path (the target band is 20 mm). The observation's position
+# errors are scaled by max_deviation, so they are five times finer than at the default 0.25 m,
+# and the tracking term's slope five times steeper. Seed 0, 12 M steps: at 0.25 m the agent
+# ended at 4.5 mm RMS and 19.6 mm maximum deviation in training (37 mm on a comparison track),
+# at 0.05 m at 0.45 mm and 1.5 mm.
 robotino_gym/PathFollowing-v1:
   n_envs: 256
   n_timesteps: !!float 1.2e7
@@ -95,6 +100,7 @@ robotino_gym/PathFollowing-v1:
   normalize: "dict(norm_obs=False, norm_reward=True)"
   env_kwargs:
     action: twist
+    max_deviation: 0.05
   n_steps: 64
   batch_size: 4096
   n_epochs: 5

@@ -31,17 +31,8 @@ CARDS = sorted(PRETRAINED.glob(f"*/{agent_card.CARD_FILE}"))
 REQUIRED_CLAIMS = tuple(
     f"{tracks}/{dist}" for tracks in agent_card.DEFAULT_TRACKS for dist in ("none", "realistic")
 )
-_ST_NONE = (
-    "ppo_residual_splinetracking_realistic/card.json failing_claims: without disturbances the "
-    "agent reaches the goal but never comes to rest (success_rate 0 < 0.98, every episode ends "
-    "at the time limit); to be replaced by a retrained agent"
-)
 #: ``(agent, claim id) -> reason`` of the claims known not to hold (see the agent's card).
-KNOWN_FAILING = {
-    ("ppo_residual_splinetracking_realistic", "examples/none"): _ST_NONE,
-    ("ppo_residual_splinetracking_realistic", "thesis/none"): _ST_NONE,
-    ("ppo_residual_splinetracking_realistic", "llsf/none"): _ST_NONE,
-}
+KNOWN_FAILING: dict[tuple[str, str], str] = {}
 
 
 def load(path: Path) -> dict[str, Any]:

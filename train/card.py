@@ -684,8 +684,11 @@ def write_card(args: Args) -> Path:
     files = file_digests(agent)
     card: dict[str, Any] = {k: old.get(k) for k in CARD_FIELDS}
     if old.get("files") not in (None, files):
-        log.info("%s: the agent's files changed since its card; old claims are dropped", agent)
+        log.info(
+            "%s: the agent's files changed since its card; its claims and notes are dropped", agent
+        )
         card["claims"] = []
+        card["notes"] = None
     card.update(record)
     for key, option in OPTION_FIELDS.items():
         value = getattr(args, option)

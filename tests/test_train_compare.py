@@ -155,6 +155,14 @@ def test_a_tuned_follower_drives_beside_the_baseline(
         compare.main(["--runs", str(folders[0]), "--followers", str(settings), "--out", str(out)])
 
 
+def test_curves_only_draws_without_driving(runs: tuple[list[Path], Path], tmp_path: Path) -> None:
+    folders, _ = runs
+    result = compare.main(["--runs", *map(str, folders), "--curves-only", "--out", str(tmp_path)])
+    assert Path(result["curves_plot"]).is_file() and not (tmp_path / "episodes.jsonl").exists()
+    saved = json.loads((tmp_path / "curves.json").read_text())
+    assert [len(g["runs"]) for g in saved.values()] == [2]
+
+
 def test_a_changed_preset_is_reported(runs: tuple[list[Path], Path], tmp_path: Path) -> None:
     folders, _ = runs
     run = tmp_path / folders[0].name

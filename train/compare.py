@@ -98,6 +98,8 @@ class Args:
     """Output folder."""
     plots: bool = True
     """Draw bar charts and driven-path overlays (matplotlib)."""
+    curves_only: bool = False
+    """Only draw the runs' learning curves (OUT/curves.png, OUT/curves.json); no episodes."""
     progress: bool = False
     """Progress bars over episodes (stderr)."""
 
@@ -550,6 +552,12 @@ def compare(args: Args) -> dict[str, Any]:
         raise ValueError(f"episodes must be >= 1, got {args.episodes}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.curves_only:
+        curves = learning_curves(args.runs)
+        if not curves:
+            raise ValueError("curves_only: none of the runs has an evaluation log")
+        _write_json(out / "curves.json", curves)
+        return {"learning_curves": curves, "curves_plot": str(plot_learning_curves(curves, out / "curves.png"))}
     episodes_file = out / "episodes.jsonl"
     episodes_file.write_text("")
     conditions = []
@@ -619,6 +627,9 @@ def compare(args: Args) -> dict[str, Any]:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = parse_args(argv)
     result = compare(args)
+    if args.curves_only:
+        print(f"wrote {result['curves_plot']} and {Path(args.out) / 'curves.json'}")
+        return result
     print(markdown(result))
     print(f"wrote {Path(args.out) / 'comparison.json'} and {Path(args.out) / 'comparison.md'}")
     return result

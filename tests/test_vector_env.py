@@ -30,6 +30,7 @@ def test_make_vec_uses_native_batch_env():
         {"tasks": "llsf", "disturbances": "realistic"},
         {"tasks": "examples", "plant": "motor", "disturbances": "realistic", "action": "residual"},
         {"tasks": "examples", "disturbances": "realistic", "history": 3},
+        {"tasks": "examples", "disturbances": "realistic", "clean_fraction": 0.5},
     ],
 )
 def test_sub_env_equals_single_env(env_id, kwargs):

@@ -7,9 +7,14 @@ environment a batch of ``N``; both therefore run the same model, trajectory, obs
 reward functions. Per-step work has no Python loop over robots; resets loop over the robots being
 reset only.
 
-All randomness of an episode (task, parameters, odometry calibration, start offset, localisation
-noise) is drawn at its reset from that robot's own ``np.random.Generator``, so robot ``i`` of a
-batch seeded with ``seed + i`` behaves exactly like a single environment seeded with ``seed + i``.
+All randomness of an episode (task, clean or disturbed, parameters, odometry calibration, start
+offset, localisation noise) is drawn at its reset from that robot's own ``np.random.Generator``,
+so robot ``i`` of a batch seeded with ``seed + i`` behaves exactly like a single environment
+seeded with ``seed + i``.
+
+With ``EnvConfig.clean_fraction`` some episodes are *clean* (``clean`` is true for the robot):
+they run as with ``disturbances="none"`` (nominal plant, true pose and twist observed, no
+latency), selected per robot by masks in the step path.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from robotino_gym.control.cascade import (
     limit_twist,
 )
 from robotino_gym.envs import core
-from robotino_gym.envs.config import EnvConfig, default_reward_weights
+from robotino_gym.envs.config import Disturbances, EnvConfig, default_reward_weights
 from robotino_gym.envs.tables import EpisodeTables
 from robotino_gym.envs.tasks import Episode, TaskSource
 from robotino_gym.metrics import MetricsAccumulator
@@ -120,6 +125,8 @@ class BatchCore:
             else None
         )
         self.randomised = d.param_spread > 0 or d.battery_voltage is not None
+        # whether episodes are drawn clean or disturbed (nothing to mix without disturbances)
+        self.mixing = config.clean_fraction > 0 and d != Disturbances()
         n_boxes = len(self.tasks.field.obstacles)
         # fresh tasks: one table row per robot; a pool: one row per task, shared by robots
         self.tables = EpisodeTables(self.task_pool or n, config.dt, n_boxes)
@@ -157,6 +164,8 @@ class BatchCore:
         self.arrival_time = np.full(n, np.nan)
         self.collision = np.zeros(n, dtype=bool)
         self.done = np.ones(n, dtype=bool)
+        # episodes without disturbances: every one when there are none, else drawn at reset
+        self.clean = np.full(n, d == Disturbances())
         # with a history: the frames of the last history + 1 steps, most recent first
         self.frames = np.zeros((n, self.config.history + 1, self.frame_dim), dtype=np.float32)
         self.metrics = MetricsAccumulator((n,))
@@ -184,7 +193,8 @@ class BatchCore:
 
     @property
     def measured_pose(self) -> NDArray[np.float64]:
-        """The pose the controller sees: the odometry estimate, or the true pose."""
+        """The pose the controller sees: the odometry estimate, or the true pose (without
+        odometry, and for clean robots, whose estimate is kept at the true pose)."""
         return self.est_pose if self.uses_odometry else self.state[:, POSE]
 
     def seed(self, seeds: list[int | None]) -> None:
@@ -216,19 +226,25 @@ class BatchCore:
                 self.rows[i] = int(rng.integers(self.task_pool))
             else:
                 self.tables.write(i, self._sample_task(i, rng, track))
+            if self.mixing:
+                self.clean[i] = clean = bool(rng.random() < cfg.clean_fraction)
+            else:
+                clean = bool(self.clean[i])
             starts[n_i] = self.tables.ref[self.rows[i], 0, :3]
             if cfg.start_noise > 0:
                 starts[n_i] += rng.normal(0.0, cfg.start_noise, 3)
             if self.randomised:
-                plant = randomise_plant(self.nominal_plant, rng, d.param_spread, d.battery_voltage)
+                plant = self.nominal_plant
+                if not clean:
+                    plant = randomise_plant(plant, rng, d.param_spread, d.battery_voltage)
                 self._env_plants[i] = plant
                 for name, arr in self._rand_arrays.items():
                     source = plant if isinstance(plant, FirstOrderPlant) else plant.params
                     arr[i] = getattr(source, name)
             if d.odometry_scale_error > 0:
                 e = d.odometry_scale_error
-                self.odo_scale[i] = 1.0 + rng.uniform(-e, e, 3)
-            if self.localisation is not None:
+                self.odo_scale[i] = 1.0 if clean else 1.0 + rng.uniform(-e, e, 3)
+            if self.localisation is not None and not clean:
                 limit = cfg.time_limit_factor * self.tables.duration[self.rows[i]]
                 fixes = math.ceil((limit + cfg.settle_time) * self.localisation.rate) + 2
                 if fixes > self.fix_noise.shape[1]:
@@ -311,7 +327,8 @@ class BatchCore:
         dt = cfg.dt
         plant_input, rate = self._plant_input(a)
         if self.pending.shape[1]:
-            applied = self.pending[:, 0].copy()
+            # a clean robot's command acts at once (its buffer is filled but not used)
+            applied = np.where(self.clean[:, None], plant_input, self.pending[:, 0])
             self.pending[:, :-1] = self.pending[:, 1:]
             self.pending[:, -1] = plant_input
         else:
@@ -465,16 +482,18 @@ class BatchCore:
         displacement = odometry_displacement(c_prev, c_seen, self.params)
         est = integrate_pose(self.est_pose, displacement, 1.0)
         self.wheel_prev = wheels.copy()
-        self.measured_twist = displacement / self.config.dt
+        clean = self.clean[:, None]
+        self.measured_twist = np.where(clean, self.state[:, TWIST], displacement / self.config.dt)
         loc = self.localisation
         if loc is not None:
-            due = loc.is_due(self.time, self.config.dt)
+            due = loc.is_due(self.time, self.config.dt) & ~self.clean
             if np.any(due):
                 k = np.minimum(self.fix_count, self.fix_noise.shape[1] - 1)
                 fix = self.state[:, POSE] + self.fix_noise[np.arange(self.n), k]
                 est = np.where(due[:, None], loc.correct(est, fix), est)
                 self.fix_count += due
-        self.est_pose = est
+        # a clean robot sees its true pose
+        self.est_pose = np.where(clean, self.state[:, POSE], est)
 
     def _update_path(self, mask: NDArray[np.bool_]) -> None:
         rows = self.rows[mask]
@@ -486,7 +505,7 @@ class BatchCore:
         if self.uses_odometry:
             est = self.est_pose[mask]
             s_est, _ = self.tables.project(rows, est[:, :2], self.s_est[mask], window)
-            self.s_est[mask] = s_est
+            self.s_est[mask] = np.where(self.clean[mask], s, s_est)
         else:
             self.s_est[mask] = s
         self.progress[mask] = s / self.tables.length[rows]
@@ -570,7 +589,14 @@ class BatchCore:
         )
 
     def info(self, i: int) -> dict[str, Any]:
-        """The ``info`` dict of robot ``i`` (single-env style)."""
+        """The ``info`` dict of robot ``i`` (single-env style).
+
+        Keys: ``task`` (name), ``time`` and ``reference_time`` [s], ``pose``,
+        ``pose_estimate`` (the pose the controller sees) and ``pose_reference``,
+        ``tracking_error`` and ``path_deviation`` [m], ``arc_length`` [m], ``collision``,
+        ``is_success``, ``clean`` (the episode runs without disturbances: drawn with
+        probability ``clean_fraction``, or always when there are none) and ``reward_terms``.
+        """
         pose = self.state[i, POSE]
         ref = self.ref_pose[i]
         return {
@@ -585,6 +611,7 @@ class BatchCore:
             "arc_length": float(self.s_true[i]),
             "collision": bool(self.collision[i]),
             "is_success": bool(not np.isnan(self.arrival_time[i])),
+            "clean": bool(self.clean[i]),
             "reward_terms": {k: float(v[i]) for k, v in self.reward_terms.items()},
         }
 

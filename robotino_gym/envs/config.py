@@ -201,6 +201,15 @@ class EnvConfig:
     encoder_quantisation: bool | None = None
     localisation_noise: Any = None
     latency_steps: int | None = None
+    clean_fraction: float = 0.0
+    """Probability, 0 to 1, that an episode is *clean*: run exactly as with
+    ``disturbances="none"`` (nominal plant, true pose and twist observed, no latency, no wheel
+    slip) instead of with the disturbances configured above. Drawn per robot and episode at
+    reset (``info["clean"]``). For training agents that work with and without disturbances,
+    e.g. ``disturbances="realistic", clean_fraction=0.5``. 0 (default): every episode has the
+    configured disturbances; without disturbances it has no effect. Not available together
+    with ``plant="motor"`` and ``wheel_slip`` (the slip model is a setting of the plant, shared
+    by a batch): a ``ValueError`` asks for ``wheel_slip=False`` or another plant."""
     max_deviation: float = 0.25
     """Path deviation that ends the episode as a failure [m]."""
     goal_tolerance: float = 0.01
@@ -281,8 +290,15 @@ class EnvConfig:
             for k, w in self.reward_weights.items():
                 if not (_is_number(w) and math.isfinite(w)):
                     raise ValueError(f"reward_weights[{k!r}] must be finite, got {w!r}")
+        _in_range("clean_fraction", self.clean_fraction, 0.0, 1.0)
         self._check_tasks()
-        resolve_disturbances(self)  # validates the disturbance items
+        d = resolve_disturbances(self)  # validates the disturbance items
+        if self.clean_fraction > 0 and self.plant == "motor" and d.wheel_slip:
+            raise ValueError(
+                f"clean_fraction={self.clean_fraction!r} cannot be combined with plant='motor' "
+                "and wheel_slip=True (wheel slip is a setting of the motor plant, not per "
+                "episode); set wheel_slip=False, clean_fraction=0 or another plant"
+            )
 
     def _check_tasks(self) -> None:
         t = self.tasks

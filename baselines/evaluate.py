@@ -67,6 +67,9 @@ ALGOS = {"ppo": "PPO", "sac": "SAC", "td3": "TD3"}
 VECNORMALIZE_FILE = "vecnormalize.pkl"
 #: Training env settings stored beside a shipped model (see :func:`training_env_kwargs`).
 TRAINING_SETTINGS_FILE = "env_kwargs.json"
+#: EnvConfig fields of a training distribution only: an evaluation in a named disturbance setting
+#: leaves them out (``clean_fraction`` would otherwise mix clean episodes into "realistic").
+TRAINING_ONLY_FIELDS = ("clean_fraction",)
 #: EnvConfig fields that change what an action does or an observation means.
 ACTION_MEANING_FIELDS = (
     "action",

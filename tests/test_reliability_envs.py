@@ -163,6 +163,12 @@ def test_step_before_reset_needs_a_reset(env_id):
         env.step(zero)
 
 
+def failed(info: dict) -> bool:
+    """The ending step's reward terms say failure: v0's failure term, v1's missing completion."""
+    terms = info["reward_terms"]
+    return terms.get("failure", -1.0) == -1.0 and terms.get("completion", 0.0) == 0.0
+
+
 @pytest.mark.parametrize("env_id", IDS)
 @pytest.mark.parametrize("ending", ["success", "failure", "truncation"])
 def test_step_after_the_end_needs_a_reset(env_id, ending):
@@ -174,7 +180,7 @@ def test_step_after_the_end_needs_a_reset(env_id, ending):
         env = single(env_id, tasks="examples", max_deviation=0.001, disturbances="realistic")
         info, _, terminated, _ = drive(env, baseline(env))
         assert terminated and not info["is_success"]
-        assert info["path_deviation"] > 0.001 and info["reward_terms"]["failure"] == -1.0
+        assert info["path_deviation"] > 0.001 and failed(info)
     else:
         env = single(env_id, tasks=[TINY], time_limit_factor=1.0, settle_time=0.0)
         info, steps, terminated, truncated = drive(env)  # zero actions: never arrives
@@ -317,7 +323,7 @@ def test_robot_speed_limit_with_a_high_acceleration(env_id, plant):
         assert info["is_success"], info["episode_metrics"]
     else:  # a real one cannot: an explicit failure, no collision
         assert not info["is_success"] and not info["collision"]
-        assert info["reward_terms"]["failure"] == -1.0 and info["path_deviation"] > 0.25
+        assert failed(info) and info["path_deviation"] > 0.25
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -392,7 +398,7 @@ def test_tiny_max_deviation(env_id):
     env = single(env_id, tasks="examples", max_deviation=0.001, start_noise=0.01)
     info, steps, terminated, _ = drive(env, baseline(env))
     assert terminated and not info["is_success"] and steps <= 3
-    assert info["reward_terms"]["failure"] == -1.0
+    assert failed(info)
 
 
 @pytest.mark.parametrize("rate", [100.0, 20000.0])

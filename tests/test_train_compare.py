@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -175,3 +176,12 @@ def test_a_changed_preset_is_reported(runs: tuple[list[Path], Path], tmp_path: P
     (run / tt.META_FILE).write_text(json.dumps(meta))
     note = compare.preset_drift(run, cfg)
     assert note is not None and "'latency_steps': (3, 0)" in note
+
+
+def test_a_named_disturbance_setting_drops_the_training_mix(runs: tuple[list[Path], Path]) -> None:
+    cfg = tt.RunConfig.load(runs[0][0])
+    mixed = {**cfg.env_kwargs, "disturbances": "realistic", "clean_fraction": 0.5}
+    cfg = dataclasses.replace(cfg, env_kwargs=mixed)
+    assert compare._eval_kwargs(cfg, None, {})["clean_fraction"] == 0.5  # the run's own mix
+    named = compare._eval_kwargs(cfg, "realistic", {})
+    assert "clean_fraction" not in named and named["disturbances"] == "realistic"

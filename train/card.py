@@ -430,13 +430,15 @@ def claim_command(
 ) -> str:
     """The ``baselines.evaluate`` command line of one claim.
 
-    The env settings are the training ones (``env_kwargs.json``) without their task source and
-    disturbance settings, which the claim sets.
+    The env settings are the training ones (``env_kwargs.json``) without their task source,
+    disturbance settings (which the claim sets) and training-only fields
+    (:data:`baselines.evaluate.TRAINING_ONLY_FIELDS`).
     """
     extra = {
         k: v
         for k, v in trained.items()
         if k not in ("tasks", "plant", "disturbances", *DISTURBANCE_ITEMS)
+        and k not in evaluate.TRAINING_ONLY_FIELDS
     }
     argv = [
         *EVALUATE_PREFIX,

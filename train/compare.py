@@ -32,7 +32,13 @@ from typing import Any
 import numpy as np
 
 from baselines import report
-from baselines.evaluate import ESTIMATE_METRICS, run_episodes, summarise, track_source
+from baselines.evaluate import (
+    ESTIMATE_METRICS,
+    TRAINING_ONLY_FIELDS,
+    run_episodes,
+    summarise,
+    track_source,
+)
 from robotino_gym._optional import require
 from robotino_gym.io import atomic_write_text
 from robotino_gym.metrics import METRIC_UNITS, cvar
@@ -162,7 +168,8 @@ def _eval_kwargs(
     cfg: RunConfig, disturbances: str | None, extra: Mapping[str, Any]
 ) -> dict[str, Any]:
     kwargs = {k: v for k, v in cfg.env_kwargs.items() if k != "tasks"}
-    if disturbances is not None:
+    if disturbances is not None:  # the named setting, without a training mix of clean episodes
+        kwargs = {k: v for k, v in kwargs.items() if k not in TRAINING_ONLY_FIELDS}
         kwargs["disturbances"] = disturbances
     return kwargs | dict(extra)
 

@@ -3,7 +3,7 @@
     python -m baselines.estimation_floor                  # examples and thesis tracks
     python -m baselines.estimation_floor --plant motor --episodes 2
 
-Drives the baseline on SplineTracking-v0 with the realistic disturbances and prints, per track
+Drives the baseline on SplineTracking-v1 with the realistic disturbances and prints, per track
 source: the RMS of the estimate's error across the path (true minus estimated position, along
 the reference's normal; pooled over every step), and the baseline's mean RMS path deviation with
 the realistic preset and with its estimation errors switched off (no odometry scale error,
@@ -25,7 +25,7 @@ from baselines.evaluate import run_episodes, track_source
 from baselines.policy import CascadePolicy
 from robotino_gym.envs.config import PLANTS
 
-ENV_ID = "robotino_gym/SplineTracking-v0"
+ENV_ID = "robotino_gym/SplineTracking-v1"
 #: The realistic preset without the items that make the estimate differ from the truth.
 NO_ESTIMATION_ERRORS = {
     "odometry_scale_error": 0.0,

@@ -26,7 +26,7 @@ How the command becomes an action depends on the env's ``action`` mode:
                           ``state``) or the firmware P + feed-forward law
 ========================  ===============================================================
 
-For ``PathFollowing-v0`` the policy follows the planned profile, exactly as for tracking: the
+For ``PathFollowing-v1`` the policy follows the planned profile, exactly as for tracking: the
 reference in its observation is the time-indexed plan.
 """
 

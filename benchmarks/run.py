@@ -52,7 +52,7 @@ import robotino_gym  # registers the environments
 from benchmarks import plan_task
 from robotino_gym.io import atomic_write_json
 
-ENV_ID = "robotino_gym/SplineTracking-v0"
+ENV_ID = "robotino_gym/SplineTracking-v1"
 CARTPOLE_ID = "CartPole-v1"
 BATCH_SIZES = (1, 64, 1024, 4096)
 RSS_N = 4096

@@ -37,7 +37,7 @@ import numpy as np
 
 import robotino_gym  # registers the environments
 
-TRACKING, PATH = robotino_gym.ENV_IDS
+TRACKING, PATH = robotino_gym.ENV_IDS[:2]  # the current versions
 #: Robots of the fresh-task case at most (every reset of it plans a task, ~10 ms).
 FRESH_MAX_ENVS = 64
 #: Rounds in which the cases are stepped (memory is sampled after each).

@@ -205,7 +205,7 @@ def test_path_following_pays_by_the_path_covered_not_by_the_time_spent():
     for _ in range(20):  # the planned time is over
         _, reward, terminated, truncated, _ = env.step(still)
         assert reward == 0.0 and not (terminated or truncated)
-    ret, steps, info = episode(env, CascadePolicy.for_env(env), 0)
+    ret, _, info = episode(env, CascadePolicy.for_env(env), 0)
     assert info["is_success"]
     planned = info["episode_metrics"]["planned_time_s"] / env.unwrapped.config.dt
     paced = ret - info["reward_terms"]["completion"]

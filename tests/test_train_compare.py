@@ -141,8 +141,8 @@ def test_a_tuned_follower_drives_beside_the_baseline(
     settings.parent.mkdir()
     settings.write_text(json.dumps({"env_kwargs": {"k_p": 20.0, "v_max": 0.6, "tasks": "x"}}))
     out = tmp_path / "cmp"
-    result = compare.main(["--runs", str(folders[0]), "--tracks", str(track), "--episodes", "1",
-                           "--followers", str(settings), "--out", str(out), "--no-plots"])  # fmt: skip
+    argv = ["--runs", str(folders[0]), "--tracks", str(track), "--episodes", "1"]
+    result = compare.main([*argv, "--followers", str(settings), "--out", str(out), "--no-plots"])
     base, tuned, agent = result["conditions"][0]["policies"]
     assert (tuned["label"], tuned["kind"]) == ("tuned follower (tuned)", "baseline")
     assert tuned["env_kwargs"] == base["env_kwargs"] | {"k_p": 20.0, "v_max": 0.6}

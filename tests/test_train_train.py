@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import shutil
@@ -235,8 +236,9 @@ def test_tiny_run_without_observation_statistics_on_a_task_pool(
     """norm_obs=False (the v1 configs): evaluation and the saved models work without the
     observation statistics VecNormalize then does not keep; the log carries wall times."""
     hp = {"normalize": "dict(norm_obs=False, norm_reward=True)"}
-    run = tt.train(_args(files, "ppo", tmp_path, env="SplineTracking-v1", hyperparams=hp,
-                         vec_env="native", task_pool=4, env_kwargs={"action": "twist"}))  # fmt: skip
+    args = _args(files, "ppo", tmp_path, env="SplineTracking-v1", hyperparams=hp)
+    args = dataclasses.replace(args, vec_env="native", task_pool=4, env_kwargs={"action": "twist"})
+    run = tt.train(args)
     lines = [json.loads(x) for x in (run / "evaluations.jsonl").read_text().splitlines()]
     assert [x["timesteps"] for x in lines] == [1000, 2000]
     assert 0.0 < lines[0]["time_s"] < lines[1]["time_s"]

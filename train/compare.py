@@ -534,9 +534,7 @@ def plot_learning_curves(curves: Mapping[str, Mapping[str, Any]], path: Path) ->
                 x = np.median(np.array([r[x_key][:n] for r in group["runs"]], dtype=float), 0)
                 ax = axes[row][col]
                 (line,) = ax.plot(x, med, label=f"{label}, {len(values)} runs")
-                ax.fill_between(
-                    x, values.min(0), values.max(0), alpha=0.2, color=line.get_color()
-                )
+                ax.fill_between(x, values.min(0), values.max(0), alpha=0.2, color=line.get_color())
                 ax.set_xlabel("environment steps" if x_key == "steps" else "wall-clock minutes")
                 ax.set_ylabel(metric.replace("_", " "))
                 if metric.endswith("_mm"):
@@ -564,7 +562,10 @@ def compare(args: Args) -> dict[str, Any]:
         if not curves:
             raise ValueError("curves_only: none of the runs has an evaluation log")
         _write_json(out / "curves.json", curves)
-        return {"learning_curves": curves, "curves_plot": str(plot_learning_curves(curves, out / "curves.png"))}
+        return {
+            "learning_curves": curves,
+            "curves_plot": str(plot_learning_curves(curves, out / "curves.png")),
+        }
     episodes_file = out / "episodes.jsonl"
     episodes_file.write_text("")
     conditions = []

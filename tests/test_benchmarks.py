@@ -136,7 +136,7 @@ def test_soak_cases_cover_every_plant_and_action():
     pairs = {(c.kwargs.get("plant"), c.kwargs.get("action")) for c in soak.CASES}
     assert set(MODES) <= pairs and len(MODES) == 10
     residual = {c.env_id for c in soak.CASES if c.kwargs.get("action") == "residual"}
-    assert residual == set(robotino_gym.ENV_IDS)
+    assert residual == set(robotino_gym.ENV_IDS[:2])  # the current versions
 
 
 def test_mini_soak_is_finite_and_flat():

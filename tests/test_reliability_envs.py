@@ -22,7 +22,7 @@ from robotino_gym.envs.config import MODES
 from robotino_gym.envs.core import OBS_BOUND
 
 IDS = robotino_gym.ENV_IDS
-CLASSES = {IDS[0]: SplineTrackingEnv, IDS[1]: PathFollowingEnv}
+CLASSES = {i: SplineTrackingEnv if "SplineTracking" in i else PathFollowingEnv for i in IDS}
 SHORT = {"name": "short", "waypoints": [[0.6, 1.12], [1.2, 1.05], [1.6, 1.2]], "v_max": 0.5,
          "a_max": 0.35}  # fmt: skip
 TINY = {"name": "tiny", "waypoints": [[1.0, 1.0], [1.05, 1.0]], "v_max": 0.5, "a_max": 0.35}

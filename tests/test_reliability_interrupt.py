@@ -180,7 +180,7 @@ def killed_training(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
     root = tmp_path_factory.mktemp("training")
     config, track = root / "ppo.yml", root / "track.json"
-    config.write_text(yaml.safe_dump({"robotino_gym/SplineTracking-v0": PPO_TINY}))
+    config.write_text(yaml.safe_dump({"robotino_gym/SplineTracking-v1": PPO_TINY}))
     track.write_text(json.dumps(EVAL_TRACK))
     command = [
         sys.executable, "-m", "train.train", "--algo", "ppo", "--config", str(config),

@@ -247,9 +247,17 @@ _COMMON_DOC = """
       (``action="twist"``) did not learn the task: 2 M steps of PPO gave success 0.59 and
       53 mm RMS path deviation on SplineTracking (realistic), success 0 on PathFollowing. Its
       failing steps cost about -50,000 against -0.3 for a normal one, so rare failures
-      dominated the value targets. Agents that ended close to the goal never came to rest.
-      With v1, plain PPO agents succeed and track within millimetres (README, Results). The
-      task, observation and action are v0's.
+      dominated the value targets, and agents that ended close to the goal never came to
+      rest. Each v1 design choice, measured with plain PPO (256 robots, 12 M steps, seed 0):
+      a term rewarding the reference's twist held the agent at the speed controller's lag
+      (98 mm behind the reference), so rest is asked for only once the reference has ended;
+      PathFollowing's terms paid per step rewarded driving slowly (success 0), paid by the
+      pace alone they gave no signal early on (30 mm RMS after 7 M steps, success 0), and with
+      half of them paid within the planned time and all of them at the end of the path the
+      agent stops at the goal (success 1.00). With v1, plain PPO agents succeed on every
+      comparison and held-out episode and track within millimetres (README, Results). The
+      task, observation and action are v0's; ``history`` and ``clean_fraction`` are new
+      options whose defaults change nothing.
     * v0: the cost reward; the ``forfeit`` term and PathFollowing's progress weight of 100
       (from 20) were added before the first release. Kept so that agents trained on it run
       unchanged (``gym.make`` warns that v1 exists).

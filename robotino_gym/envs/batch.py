@@ -33,7 +33,7 @@ from robotino_gym.control.cascade import (
     limit_twist,
 )
 from robotino_gym.envs import core
-from robotino_gym.envs.config import Disturbances, EnvConfig, default_reward_weights
+from robotino_gym.envs.config import NONE, EnvConfig, default_reward_weights
 from robotino_gym.envs.tables import EpisodeTables
 from robotino_gym.envs.tasks import Episode, TaskSource
 from robotino_gym.metrics import MetricsAccumulator
@@ -89,6 +89,7 @@ class BatchCore:
         defaults = default_reward_weights(config.reward, kind)
         self.weights = {**defaults, **dict(config.reward_weights or {})}
         self.bounded = config.reward == "bounded"
+        self.step_max = core.bounded_step_max(self.weights) if self.bounded else 0.0
         self.tasks = TaskSource(
             config.tasks,
             v_max=config.v_max,
@@ -126,7 +127,7 @@ class BatchCore:
         )
         self.randomised = d.param_spread > 0 or d.battery_voltage is not None
         # whether episodes are drawn clean or disturbed (nothing to mix without disturbances)
-        self.mixing = config.clean_fraction > 0 and d != Disturbances()
+        self.mixing = config.clean_fraction > 0 and d != NONE
         n_boxes = len(self.tasks.field.obstacles)
         # fresh tasks: one table row per robot; a pool: one row per task, shared by robots
         self.tables = EpisodeTables(self.task_pool or n, config.dt, n_boxes)
@@ -165,7 +166,7 @@ class BatchCore:
         self.collision = np.zeros(n, dtype=bool)
         self.done = np.ones(n, dtype=bool)
         # episodes without disturbances: every one when there are none, else drawn at reset
-        self.clean = np.full(n, d == Disturbances())
+        self.clean = np.full(n, d == NONE)
         # with a history: the frames of the last history + 1 steps, most recent first
         self.frames = np.zeros((n, self.config.history + 1, self.frame_dim), dtype=np.float32)
         self.metrics = MetricsAccumulator((n,))
@@ -351,7 +352,8 @@ class BatchCore:
         radius = float(self.params.chassis_radius)
         collision = self.tables.collides(self.rows, pose[:, :2], self.path_deviation, radius)
         deviated = self.path_deviation > cfg.max_deviation
-        arrived = self._arrived()
+        ended = self._reference_ended()
+        arrived = self._arrived(ended)
         terminated = collision | deviated | arrived
         truncated = ~terminated & (self.time >= self.time_limit - 1e-9)
         self.arrival_time = np.where(arrived, self.time, self.arrival_time)
@@ -361,7 +363,7 @@ class BatchCore:
         failed = collision | deviated
         if self.bounded:
             terms = self._bounded_terms(
-                error, heading_error, a, self.progress - progress_before, arrived
+                error, heading_error, a, self.progress - progress_before, ended, arrived, duration
             )
         else:
             steps_left, step_cost = 0.0, 0.0  # the forfeit's factors, needed on failing steps
@@ -401,7 +403,9 @@ class BatchCore:
         heading_error: NDArray,
         a: NDArray,
         progress_delta: NDArray,
+        ended: NDArray,
         arrived: NDArray,
+        duration: NDArray,
     ) -> dict[str, NDArray]:
         """The bounded reward's terms (:func:`robotino_gym.envs.core.bounded_reward_terms`)."""
         twist = self.state[:, TWIST]
@@ -409,10 +413,6 @@ class BatchCore:
             (twist[:, 0] ** 2 + twist[:, 1] ** 2) / self.scales.speed**2
             + (twist[:, 2] / self.scales.yaw_rate) ** 2
         )
-        if self.kind == "tracking":
-            ended = self.tau >= self.tables.duration[self.rows] - 1e-12
-        else:
-            ended = self.s_true >= self.tables.length[self.rows] - self.config.goal_tolerance
         steps_left = self._steps_left() if arrived.any() else 0.0
         terms = core.bounded_reward_terms(
             error,
@@ -425,14 +425,13 @@ class BatchCore:
             self.config.max_deviation,
             arrived,
             steps_left,
-            core.bounded_step_max(self.weights),
+            self.step_max,
         )
         if self.kind == "path":
             # on the way, half of each step's terms is paid only at the planned pace or faster
             # (driving slower than planned earns less, not more) and the other half only within
             # the planned time (waiting short of the goal earns nothing then); at the end of the
             # path the terms are paid in full, the rest term asking for a stop at the goal
-            duration = self.tables.duration[self.rows]
             pace = np.clip(progress_delta * duration / self.config.dt, 0.0, 1.0)
             floor = np.where(self.tau < duration, 0.5, 0.0)
             factor = np.where(ended, 1.0, floor + 0.5 * pace)
@@ -515,7 +514,15 @@ class BatchCore:
         self.ref_pose[mask] = pose
         self.ref_velocity[mask] = vel
 
-    def _arrived(self) -> NDArray[np.bool_]:
+    def _reference_ended(self) -> NDArray[np.bool_]:
+        """Whether each robot's reference is over: its clock at the planned duration
+        (SplineTracking), or the robot at the end of the path (PathFollowing)."""
+        if self.kind == "tracking":
+            return self.tau >= self.tables.duration[self.rows] - 1e-12
+        return self.s_true >= self.tables.length[self.rows] - self.config.goal_tolerance
+
+    def _arrived(self, ended: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """Success: the reference has ended (``ended``) and the robot is at rest at the goal."""
         cfg = self.config
         pose = self.state[:, POSE]
         twist = self.state[:, TWIST]
@@ -524,10 +531,6 @@ class BatchCore:
         at_rest = (np.hypot(twist[:, 0], twist[:, 1]) <= cfg.rest_speed) & (
             np.abs(twist[:, 2]) <= 10.0 * cfg.rest_speed
         )
-        if self.kind == "tracking":
-            ended = self.tau >= self.tables.duration[self.rows] - 1e-12
-        else:
-            ended = self.s_true >= self.tables.length[self.rows] - cfg.goal_tolerance
         return ended & at_goal & at_rest
 
     # ------------------------------------------------------------------ observation, reports

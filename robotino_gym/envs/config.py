@@ -56,17 +56,15 @@ BOUNDED_REWARD_WEIGHTS: dict[str, float] = {
     "progress": 0.0,
     "completion": 1.0,
 }
-#: PathFollowing's bounded weights: the same; the per-step terms are paid by the path covered
-#: (see the env docstring), and ``completion`` pays for the time saved.
-PATH_FOLLOWING_BOUNDED_REWARD_WEIGHTS: dict[str, float] = dict(BOUNDED_REWARD_WEIGHTS)
 
 
 def default_reward_weights(reward: str, kind: str) -> dict[str, float]:
-    """The default weights of reward scheme ``reward`` for task ``kind`` (tracking or path)."""
+    """The default weights of reward scheme ``reward`` for task ``kind`` (tracking or path).
+
+    The bounded scheme has one set for both tasks: PathFollowing pays its per-step terms by the
+    path covered (see the env docstring) and ``completion`` pays for the time saved."""
     if reward == "bounded":
-        return dict(
-            PATH_FOLLOWING_BOUNDED_REWARD_WEIGHTS if kind == "path" else BOUNDED_REWARD_WEIGHTS
-        )
+        return dict(BOUNDED_REWARD_WEIGHTS)
     return dict(PATH_FOLLOWING_REWARD_WEIGHTS if kind == "path" else DEFAULT_REWARD_WEIGHTS)
 
 

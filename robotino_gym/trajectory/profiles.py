@@ -73,6 +73,45 @@ def _positive(name: str, value: float) -> float:
     return x
 
 
+def _wheel_directions(value: object) -> NDArray:
+    """Wheel directions [deg] as a non-empty array of finite angles (else ``ValueError``)."""
+    try:
+        directions = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        directions = np.full(0, np.nan)
+    if directions.ndim != 1 or directions.size == 0 or not np.isfinite(directions).all():
+        raise ValueError(
+            f"wheel_directions must be a non-empty sequence of finite angles [deg], got {value!r}"
+        )
+    return directions
+
+
+def _heading_geometry(path: SplinePath, s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+    """``(g, cross, phi_rate)`` at arc lengths ``s`` of a spline path with the heading along its
+    tangent: the speed of the parametrisation ``|r'|``, ``r' x r''`` and the heading's rate per
+    unit of the parameter (``heading_rate``)."""
+    _, r1, r2 = path.derivatives(s)
+    g2 = r1[..., 0] ** 2 + r1[..., 1] ** 2
+    cross = r1[..., 0] * r2[..., 1] - r1[..., 1] * r2[..., 0]
+    return np.sqrt(g2), cross, cross / g2
+
+
+def _wheel_speed_limit(
+    limit: NDArray,
+    g: NDArray,
+    phi_rate: NDArray,
+    wheel_cos: NDArray,
+    wheel_distance: float,
+    wheel_speed_max: float,
+) -> NDArray:
+    """``limit`` lowered to the path speed at which a wheel reaches ``wheel_speed_max``: (2.11)
+    with ``u = s_dot g``, ``v = 0``, ``w = s_dot phi'`` (call under ``np.errstate(divide=...)``:
+    a wheel that does not turn bounds nothing)."""
+    for c in wheel_cos:
+        limit = np.minimum(limit, wheel_speed_max / np.abs(c * g + wheel_distance * phi_rate))
+    return limit
+
+
 def _times(t: ArrayLike) -> NDArray:
     t = np.asarray(t, dtype=float)
     if not np.isfinite(t).all():
@@ -326,15 +365,7 @@ class CurvatureLimitedProfile:
         self._wheel_speed_max = _positive("wheel_speed_max", wheel_speed_max)
         self._yaw_rate_max = _positive("yaw_rate_max", yaw_rate_max)
         self._wheel_distance = _positive("wheel_distance", wheel_distance)
-        try:
-            directions = np.asarray(wheel_directions, dtype=float)
-        except (TypeError, ValueError):
-            directions = np.full(0, np.nan)
-        if directions.ndim != 1 or directions.size == 0 or not np.isfinite(directions).all():
-            raise ValueError(
-                f"wheel_directions must be a non-empty sequence of finite angles [deg], "
-                f"got {wheel_directions!r}"
-            )
+        directions = _wheel_directions(wheel_directions)
         self._wheel_cos = np.cos(np.deg2rad(directions))
         self._wheel_directions = tuple(float(d) for d in directions)
         resolution = _positive("speed_resolution", speed_resolution)
@@ -401,19 +432,14 @@ class CurvatureLimitedProfile:
     # ------------------------------------------------------------------------ limit curve
     def speed_limit(self, s: ArrayLike) -> NDArray:
         """Upper bound of the path speed s_dot at arc length s [m/s] (all bounds above)."""
-        _, r1, r2 = self._path.derivatives(s)
-        g2 = r1[..., 0] ** 2 + r1[..., 1] ** 2
-        g = np.sqrt(g2)
-        cross = r1[..., 0] * r2[..., 1] - r1[..., 1] * r2[..., 0]
-        phi_rate = cross / g2  # heading_rate(s)
+        g, cross, phi_rate = _heading_geometry(self._path, s)
         with np.errstate(divide="ignore", over="ignore"):  # straight: no bound (inf)
             limit = np.minimum(self._v_max / g, self._yaw_rate_max / np.abs(phi_rate))
             # (s_dot g)^2 |kappa| with kappa = cross / g^3
             limit = np.minimum(limit, np.sqrt(self._a_lat_max * g / np.abs(cross)))
-            for c in self._wheel_cos:  # (2.11) with u = s_dot g, v = 0, w = s_dot phi'
-                wheel = np.abs(c * g + self._wheel_distance * phi_rate)
-                limit = np.minimum(limit, self._wheel_speed_max / wheel)
-        return limit
+            return _wheel_speed_limit(
+                limit, g, phi_rate, self._wheel_cos, self._wheel_distance, self._wheel_speed_max
+            )
 
     # ------------------------------------------------------------------------ planning
     def _plan(self) -> None:
@@ -753,28 +779,16 @@ def time_optimal_profile(
     v_cap = None if v_max is None else _positive("v_max", v_max)
     l_wheel = _positive("wheel_distance", wheel_distance)
     step = _positive("grid_step", grid_step)
-    try:
-        directions = np.asarray(wheel_directions, dtype=float)
-    except (TypeError, ValueError):
-        directions = np.full(0, np.nan)
-    if directions.ndim != 1 or directions.size == 0 or not np.isfinite(directions).all():
-        raise ValueError(
-            f"wheel_directions must be a non-empty sequence of finite angles [deg], "
-            f"got {wheel_directions!r}"
-        )
+    wheel_cos = np.cos(np.deg2rad(_wheel_directions(wheel_directions)))
     length = _positive("path.length", path.length)
     cells = int(np.clip(math.ceil(length / step), 16, 2_000_000))
     ds = length / cells
     samples = np.linspace(0.0, length, 2 * cells + 1)  # nodes and cell midpoints
 
-    _, r1, r2 = path.derivatives(samples)
-    g2 = r1[..., 0] ** 2 + r1[..., 1] ** 2
-    g = np.sqrt(g2)
-    phi_rate = (r1[..., 0] * r2[..., 1] - r1[..., 1] * r2[..., 0]) / g2  # heading_rate(s)
+    g, _, phi_rate = _heading_geometry(path, samples)
     with np.errstate(divide="ignore"):
         limit = np.full(samples.shape, np.inf)
-        for c in np.cos(np.deg2rad(directions)):  # (2.11) with u = s_dot g, v = 0, w = s_dot phi'
-            limit = np.minimum(limit, w_max / np.abs(c * g + l_wheel * phi_rate))
+        limit = _wheel_speed_limit(limit, g, phi_rate, wheel_cos, l_wheel, w_max)
         if v_cap is not None:
             limit = np.minimum(limit, v_cap / g)
 

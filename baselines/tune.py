@@ -61,13 +61,13 @@ from typing import Any, get_args, get_origin, get_type_hints
 import gymnasium as gym
 import numpy as np
 
-import robotino_gym  # registers the environments
 from baselines.evaluate import append_record, field_docs, read_records
 from baselines.policy import THESIS_K_P, CascadePolicy
 from robotino_gym._optional import require
 from robotino_gym.envs.config import DISTURBANCE_PRESETS, PLANTS, PROFILES
 from robotino_gym.envs.tasks import DEFAULT_A_MAX, DEFAULT_V_MAX
 from robotino_gym.field import example_tracks, thesis_tracks
+from robotino_gym.field.validation import PathSet, packaged_paths
 from robotino_gym.io import atomic_write_json
 from robotino_gym.model import RobotinoParams
 from robotino_gym.trajectory import time_optimal_profile
@@ -314,7 +314,8 @@ def llsf_tasks(
     args: Args, first_seed: int, count: int, avoid: Sequence[np.ndarray] = ()
 ) -> tuple[list[Task], list[int], list[np.ndarray]]:
     """``count`` random LLSF tasks from seed ``first_seed`` on, none of whose paths is in
-    ``avoid``; returns the tasks, the seeds skipped and the tasks' waypoints.
+    ``avoid`` (the same path as :class:`~robotino_gym.field.validation.PathSet` tells); returns
+    the tasks, the seeds skipped and the tasks' waypoints.
 
     A task is drawn by a single env reset with its seed, as the batch env's sub-env with that
     seed draws it; its path does not depend on the follower's settings. The planner gives one
@@ -322,6 +323,7 @@ def llsf_tasks(
     another set's task); such seeds are skipped.
     """
     limits = bound_settings(args)
+    avoided = PathSet(avoid)
     env = gym.make(ENV_ID, tasks="llsf", plant=args.plant, disturbances=args.disturbances)
     tasks: list[Task] = []
     skipped: list[int] = []
@@ -330,7 +332,7 @@ def llsf_tasks(
     try:
         while len(tasks) < count:
             task, waypoints = _draw_task(env, seed, None, limits)
-            if any(_same_path(waypoints, other) for other in avoid):
+            if waypoints in avoided:
                 skipped.append(seed)
                 if len(skipped) > 10 * count + 100:
                     raise ValueError(
@@ -344,20 +346,6 @@ def llsf_tasks(
     finally:
         env.close()
     return tasks, skipped, paths
-
-
-def _same_path(a: np.ndarray, b: np.ndarray) -> bool:
-    return a.shape == b.shape and bool(np.allclose(a, b, rtol=0.0, atol=1e-3))
-
-
-def excluded_paths() -> list[np.ndarray]:
-    """Waypoints of the tracks no training or held-out task may be: the comparison tracks
-    (examples, thesis) and the validation tracks (if the package has them)."""
-    tracks = [*example_tracks(), *thesis_tracks()]
-    validation = getattr(robotino_gym.field, "validation_tracks", None)
-    if validation is not None:
-        tracks.extend(validation())
-    return [np.asarray(t.waypoints, dtype=float) for t in tracks]
 
 
 def drive(
@@ -838,7 +826,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     require("optuna")
 
-    excluded = excluded_paths()
+    excluded = packaged_paths()
     train, train_skipped, train_paths = llsf_tasks(
         args, args.train_seed, args.train_tasks, excluded
     )

@@ -11,6 +11,7 @@ import robotino_gym  # noqa: F401  (registers the environments)
 from baselines import tune
 from baselines.evaluate import run_episodes
 from robotino_gym.envs.config import EnvConfig
+from robotino_gym.field.validation import packaged_paths
 from robotino_gym.trajectory import (
     CurvatureLimitedProfile,
     SinoidProfile,
@@ -147,7 +148,7 @@ def test_batch_driver_matches_the_single_env_evaluation():
 
 
 def test_llsf_tasks_skip_excluded_tracks():
-    excluded = tune.excluded_paths()
+    excluded = packaged_paths()
     args = tune.Args()
     first, _, paths = tune.llsf_tasks(args, 1001, 1)
     assert [t.seed for t in first] == [1001]

@@ -43,12 +43,15 @@ from robotino_gym.envs.vector import DEFAULT_TASK_POOL, POOL_THRESHOLD
 from robotino_gym.field import (
     LLSFField,
     Track,
-    example_tracks,
     save_tracks,
-    thesis_tracks,
-    validation_tracks,
 )
-from robotino_gym.field.validation import CLEARANCE, keeps_clearance, round_waypoints
+from robotino_gym.field.validation import (
+    CLEARANCE,
+    PathSet,
+    keeps_clearance,
+    packaged_paths,
+    round_waypoints,
+)
 from train.train import RunConfig, build_parser, make_vec
 
 #: Env settings that shape a drawn task (its layout, path and limits); the runs must agree.
@@ -57,9 +60,6 @@ TASK_KEYS = ("randomize_facings", "clearance", "v_max", "a_max")
 DRAWS_PER_TASK = 50
 #: Reasons a candidate is not kept, in the order they are tested.
 SKIPS = ("pooled", "duplicate", "comparison", "clearance")
-
-#: Paths whose rounded waypoints all lie this close [m] are the same path.
-SAME_PATH_TOL = 1e-3
 
 
 @dataclass
@@ -94,47 +94,6 @@ def parse_args(argv: Sequence[str] | None = None) -> Args:
 
 
 # ---------------------------------------------------------------------------- pools
-class PathSet:
-    """A set of paths, each given by its waypoints ``(n, 2)`` [m].
-
-    Waypoints are rounded to 0.1 mm (:func:`~robotino_gym.field.validation.round_waypoints`);
-    a path is in the set if a member has as many waypoints and each within
-    :data:`SAME_PATH_TOL` of this path's, per coordinate.
-    """
-
-    def __init__(self, paths: Iterable[ArrayLike] = ()) -> None:
-        self._members: dict[int, list[NDArray[np.float64]]] = {}
-        self._stacks: dict[int, NDArray[np.float64]] = {}
-        for path in paths:
-            self.add(path)
-
-    def __len__(self) -> int:
-        return sum(len(m) for m in self._members.values())
-
-    def __contains__(self, waypoints: ArrayLike) -> bool:
-        w = round_waypoints(waypoints)
-        members = self._members.get(len(w))
-        if not members:
-            return False
-        stack = self._stacks.get(len(w))
-        if stack is None:
-            stack = self._stacks[len(w)] = np.stack(members)
-        return bool(np.any(np.max(np.abs(stack - w), axis=(1, 2)) <= SAME_PATH_TOL))
-
-    def add(self, waypoints: ArrayLike) -> bool:
-        """Add a path unless it is in the set already; returns whether it was added."""
-        if waypoints in self:
-            return False
-        w = round_waypoints(waypoints)
-        self._members.setdefault(len(w), []).append(w)
-        self._stacks.pop(len(w), None)
-        return True
-
-    def update(self, paths: Iterable[ArrayLike]) -> None:
-        for path in paths:
-            self.add(path)
-
-
 @dataclass(frozen=True, eq=False)
 class RunPool:
     """The training task pool of one run.
@@ -253,11 +212,6 @@ class Draw:
     example, thesis or validation track, too close to the default layout's walls or machines."""
 
 
-def comparison_paths() -> PathSet:
-    """The paths of the example, thesis and validation tracks."""
-    return PathSet(t.points for t in (*example_tracks(), *thesis_tracks(), *validation_tracks()))
-
-
 def check_counts(tasks: Any, seed: Any, max_draws: Any = None) -> int:
     """Check ``tasks`` (>= 1), ``seed`` (>= 0) and ``max_draws`` (>= tasks, or None); returns
     ``max_draws`` resolved (default: :data:`DRAWS_PER_TASK` per task).
@@ -317,7 +271,7 @@ def draw_heldout(
     if unknown:
         raise ValueError(f"settings may only hold {list(TASK_KEYS)}, got {unknown}")
     pooled = pooled if isinstance(pooled, PathSet) else PathSet(pooled)
-    comparison = comparison_paths()
+    comparison = PathSet(packaged_paths())
     clearance = float(settings.get("clearance", CLEARANCE))
     default = LLSFField()
     env = gym.make(env_id, tasks="llsf", **settings)

@@ -17,8 +17,9 @@ keeps the file the same under floating-point differences of the libraries.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -27,14 +28,24 @@ from numpy.typing import ArrayLike, NDArray
 from robotino_gym.envs.tasks import DEFAULT_A_MAX, DEFAULT_V_MAX
 from robotino_gym.field.llsf import ROBOT_RADIUS, LLSFField
 from robotino_gym.field.planner import random_task
-from robotino_gym.field.tracks import Track, check_track, save_tracks
+from robotino_gym.field.tracks import (
+    Track,
+    check_track,
+    example_tracks,
+    save_tracks,
+    thesis_tracks,
+    validation_tracks,
+)
 
 __all__ = [
+    "SAME_PATH_TOL",
     "VALIDATION_COUNT",
     "VALIDATION_SEED",
+    "PathSet",
     "draw_validation_tracks",
     "keeps_clearance",
     "main",
+    "packaged_paths",
     "round_waypoints",
 ]
 
@@ -45,10 +56,63 @@ SPLINE_MARGIN = 0.5  # the planner's default
 DECIMALS = 4  # waypoints rounded to 0.1 mm
 PACKAGED_FILE = Path(__file__).parent / "data" / "validation.json"
 
+log = logging.getLogger(__name__)
+#: Paths whose rounded waypoints all lie this close [m] are the same path: the planner computes
+#: one path on different layouts with different rounding errors, which can fall on either side
+#: of a rounding step.
+SAME_PATH_TOL = 1e-3
+
 
 def round_waypoints(waypoints: ArrayLike) -> NDArray[np.float64]:
     """Waypoints ``(n, 2)`` [m] rounded to 0.1 mm as the track files hold them (no -0.0)."""
     return np.round(np.asarray(waypoints, dtype=float), DECIMALS) + 0.0
+
+
+class PathSet:
+    """A set of paths, each given by its waypoints ``(n, 2)`` [m].
+
+    Waypoints are rounded to 0.1 mm (:func:`round_waypoints`);
+    a path is in the set if a member has as many waypoints and each within
+    :data:`SAME_PATH_TOL` of this path's, per coordinate.
+    """
+
+    def __init__(self, paths: Iterable[ArrayLike] = ()) -> None:
+        self._members: dict[int, list[NDArray[np.float64]]] = {}
+        self._stacks: dict[int, NDArray[np.float64]] = {}
+        for path in paths:
+            self.add(path)
+
+    def __len__(self) -> int:
+        return sum(len(m) for m in self._members.values())
+
+    def __contains__(self, waypoints: ArrayLike) -> bool:
+        w = round_waypoints(waypoints)
+        members = self._members.get(len(w))
+        if not members:
+            return False
+        stack = self._stacks.get(len(w))
+        if stack is None:
+            stack = self._stacks[len(w)] = np.stack(members)
+        return bool(np.any(np.max(np.abs(stack - w), axis=(1, 2)) <= SAME_PATH_TOL))
+
+    def add(self, waypoints: ArrayLike) -> bool:
+        """Add a path unless it is in the set already; returns whether it was added."""
+        if waypoints in self:
+            return False
+        w = round_waypoints(waypoints)
+        self._members.setdefault(len(w), []).append(w)
+        self._stacks.pop(len(w), None)
+        return True
+
+    def update(self, paths: Iterable[ArrayLike]) -> None:
+        for path in paths:
+            self.add(path)
+
+
+def packaged_paths() -> list[NDArray[np.float64]]:
+    """Waypoints of the packaged tracks no training or held-out task may be: the comparison
+    tracks (examples, thesis) and the validation tracks."""
+    return [t.points for t in (*example_tracks(), *thesis_tracks(), *validation_tracks())]
 
 
 def keeps_clearance(
@@ -114,9 +178,10 @@ def main(argv: Sequence[str] | None = None) -> Path:
     )
     args = parser.parse_args(argv)
     save_tracks(draw_validation_tracks(), args.out)
-    print(f"wrote {args.out}")
+    log.info("wrote %s", args.out)
     return Path(args.out)
 
 
 if __name__ == "__main__":
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
     main()

@@ -160,6 +160,12 @@ def follower_policies(files: Sequence[str], baselines: Sequence[Policy]) -> list
     return rows
 
 
+def group_key(cfg: RunConfig) -> str:
+    """Runs with the same key differ only in their seed: algorithm, env, env settings,
+    hyperparameters and budget."""
+    return _canonical([cfg.algo, cfg.env_id, cfg.env_kwargs, cfg.hyperparams, cfg.total_timesteps])
+
+
 def _canonical(value: Any) -> str:
     return json.dumps(value, sort_keys=True, default=str)
 
@@ -210,10 +216,7 @@ def group_runs(
         name = BEST_MODEL if model == "best" else FINAL_MODEL
         if not (path / name).is_file():
             raise ValueError(f"run {str(path)!r} has no {name} (is it still training?)")
-        key = _canonical(
-            [cfg.algo, cfg.env_id, cfg.env_kwargs, cfg.hyperparams, cfg.total_timesteps]
-        )
-        groups.setdefault(key, []).append((path, cfg))
+        groups.setdefault(group_key(cfg), []).append((path, cfg))
     agents: list[Policy] = []
     for members in groups.values():
         cfg = members[0][1]
@@ -488,10 +491,12 @@ CURVE_METRICS = ("rms_path_error_mm", "success")
 
 
 def learning_curves(runs: Sequence[str]) -> dict[str, dict[str, Any]]:
-    """Per group of runs (the labels of :func:`group_runs`), each run's logged evaluations:
-    ``{label: {"runs": [{"steps": [...], "minutes": [...], metric: [...]}, ...]}}``. Runs
-    without an evaluation log are left out."""
+    """Per group of runs (:func:`group_key`), each run's logged evaluations:
+    ``{label: {"runs": [{"steps": [...], "minutes": [...], metric: [...]}, ...]}}``, the label
+    naming the env, algorithm, action and disturbances. Runs without an evaluation log are
+    left out."""
     groups: dict[str, dict[str, Any]] = {}
+    labels: dict[str, str] = {}
     for run in runs:
         log = Path(run) / "evaluations.jsonl"
         if not log.is_file():
@@ -500,13 +505,17 @@ def learning_curves(runs: Sequence[str]) -> dict[str, dict[str, Any]]:
         if not lines:
             continue
         cfg = RunConfig.load(run)
-        label = _group_label(cfg)
+        key = group_key(cfg)
+        if key not in labels:
+            label = _group_label(cfg)
+            same = sum(v == label or v.startswith(f"{label} #") for v in labels.values())
+            labels[key] = label if not same else f"{label} #{same + 1}"
         curve = {
             "steps": [int(x["timesteps"]) for x in lines],
             "minutes": [float(x.get("time_s", np.nan)) / 60.0 for x in lines],
             **{m: [x["agent"][m] for x in lines] for m in CURVE_METRICS},
         }
-        groups.setdefault(label, {"runs": []})["runs"].append(curve)
+        groups.setdefault(labels[key], {"runs": []})["runs"].append(curve)
     return groups
 
 

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from robotino_gym import ENV_IDS, VERSION_KWARGS
 from robotino_gym._optional import require
 from robotino_gym.envs.vector import PathFollowingVectorEnv, SplineTrackingVectorEnv
 
@@ -21,8 +22,6 @@ _VECTOR_ENVS = {"SplineTracking": SplineTrackingVectorEnv, "PathFollowing": Path
 def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwargs: Any):
     """An SB3 ``VecEnv`` over the native batch env of ``env_id`` (with or without the
     ``robotino_gym/`` prefix); ``kwargs`` are env config fields and ``task_pool``."""
-    from robotino_gym import ENV_IDS, VERSION_KWARGS
-
     short = [i.split("/")[-1] for i in ENV_IDS]
     name = env_id.split("/")[-1]
     if name not in short:

@@ -928,8 +928,9 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
         cfg.env_id,
         cfg.env_kwargs,
         cfg.n_envs,
-        # a resumed session draws new episodes instead of repeating the first ones
-        cfg.seed + (checkpoint.steps if checkpoint else 0),
+        # a resumed session trains on the same episodes' generators: loading the checkpoint
+        # re-seeds the env with the model's seed (stable-baselines3's set_random_seed)
+        cfg.seed,
         args.vec_env,
         run_dir / "monitor",
         append_monitor=checkpoint is not None,

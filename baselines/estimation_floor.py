@@ -21,8 +21,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from baselines.evaluate import run_episodes, track_source
 from baselines.policy import CascadePolicy
+from baselines.rollout import run_episodes, track_source
 from robotino_gym.envs.config import PLANTS
 
 ENV_ID = "robotino_gym/SplineTracking-v1"
@@ -67,7 +67,7 @@ def mean_rms_path_error(tracks: str, plant: str, episodes: int, extra: Mapping[s
 
 def main(argv: Sequence[str] | None = None) -> dict[str, dict[str, float]]:
     """Print and return the three figures per track source."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
     parser.add_argument("--tracks", nargs="+", default=["examples", "thesis"],
                         help="examples, thesis, validation, llsf or track files")  # fmt: skip
     parser.add_argument("--plant", choices=PLANTS, default="first_order", help="plant model")

@@ -1,4 +1,4 @@
-"""Tables and pictures of evaluation results (see :mod:`baselines.evaluate`).
+"""Tables and pictures of evaluation results (:mod:`baselines.evaluate`, :mod:`baselines.rollout`).
 
 Tables are plain text. Pictures are PNG files drawn with matplotlib, imported only inside the
 functions that draw (the ``render`` extra).
@@ -12,7 +12,24 @@ from typing import Any
 
 import numpy as np
 
-from robotino_gym._optional import require
+from robotino_gym.metrics import metric_axis_label
+from robotino_gym.scripting import pyplot
+
+#: Panels of :func:`plot_comparison` per task: tracking a timed reference is judged by how
+#: closely it is followed (the thesis' three numbers); following a path, also by how fast.
+COMPARISON_METRICS: dict[str, tuple[str, ...]] = {
+    "SplineTracking": ("mse_path_mm2", "max_path_error_mm", "goal_error_mm"),
+    "PathFollowing": ("transport_time_s", "rms_path_error_mm", "max_path_error_mm"),
+}
+
+
+def comparison_metrics(env: str) -> tuple[str, ...]:
+    """The metrics that matter for ``env`` (an env id, with or without prefix and version)."""
+    task = env.removeprefix("robotino_gym/").split("-")[0]
+    if task not in COMPARISON_METRICS:
+        raise ValueError(f"env must name one of {list(COMPARISON_METRICS)}, got {env!r}")
+    return COMPARISON_METRICS[task]
+
 
 # --------------------------------------------------------------------------- thesis numbers
 #: Per-run results of the thesis' validation on the real robot (v_m 0.5 m/s, a_m 0.35 m/s^2,
@@ -193,20 +210,13 @@ def format_ablation(rows: Sequence[Mapping[str, Any]]) -> str:
 
 
 # --------------------------------------------------------------------------- pictures
-def _pyplot() -> Any:
-    matplotlib = require("matplotlib")
-    if matplotlib.get_backend().lower() not in ("agg", "pdf", "svg", "ps", "cairo"):
-        matplotlib.use("Agg")
-    return require("matplotlib.pyplot")
-
-
 def plot_track(
     name: str, runs: Mapping[str, Sequence[Mapping[str, Any]]], path: str | Path
 ) -> Path | None:
     """Field with the reference and the driven paths, and path deviation over time (fig. 6.1).
 
     ``runs`` maps a policy label to its records of this track that carry a trace (see
-    :func:`baselines.evaluate.run_episodes` with ``record_path=True``). Draws every episode of
+    :func:`baselines.rollout.run_episodes` with ``record_path=True``). Draws every episode of
     the first episode's task (random LLSF tasks differ per episode). Returns the PNG path, or
     ``None`` if no record has a trace.
     """
@@ -214,7 +224,7 @@ def plot_track(
     traced = {label: rs for label, rs in traced.items() if rs}
     if not traced:
         return None
-    plt = _pyplot()
+    plt = pyplot()
     from robotino_gym.envs.render import draw_field
     from robotino_gym.field import LLSFField
 
@@ -273,13 +283,17 @@ def plot_track(
 def plot_comparison(
     summaries: Mapping[str, Mapping[str, Any]],
     path: str | Path,
-    metrics: Sequence[str] = ("mse_path_mm2", "max_path_error_mm", "goal_error_mm"),
+    env: str = "SplineTracking-v1",
+    metrics: Sequence[str] | None = None,
 ) -> Path:
     """Grouped bar chart: per metric one panel, per track a group, per policy (or setting) a bar.
 
-    ``summaries`` maps a label to a :func:`baselines.evaluate.summarise` result.
+    ``summaries`` maps a label to a :func:`baselines.rollout.summarise` result; ``metrics``
+    default to those that matter for ``env`` (:func:`comparison_metrics`). Each panel is titled
+    with what its metric measures and its y axis carries the unit.
     """
-    plt = _pyplot()
+    metrics = comparison_metrics(env) if metrics is None else tuple(metrics)
+    plt = pyplot()
     labels = list(summaries)
     tracks: list[str] = []
     for s in summaries.values():
@@ -293,9 +307,13 @@ def plot_comparison(
             values = [by_name.get(n, {}).get(key, np.nan) for n in tracks]
             ax.bar(x + (k - (len(labels) - 1) / 2) * width, values, width, label=label)
         ax.set_xticks(x, tracks, rotation=20, ha="right", fontsize=7)
-        ax.set_title(key)
+        label = metric_axis_label(key)
+        ax.set_title(label.split(" [")[0], fontsize=9)
+        ax.set_ylabel(label)
+        ax.set_xlabel("track")
         ax.grid(True, axis="y", alpha=0.3)
     axes[0][0].legend(fontsize=7)
+    fig.suptitle(env.removeprefix("robotino_gym/"), fontsize=10)
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out, dpi=110)
@@ -306,7 +324,7 @@ def plot_comparison(
 def plot_ablation(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
     """Horizontal bars per disturbance setting (all episodes pooled), log scale, with the span of
     the thesis' real-robot results (tables C.1-C.3, all three tracks) shaded."""
-    plt = _pyplot()
+    plt = pyplot()
     metrics = (
         ("mse_path_mm2", "mean squared path error [mm^2]"),
         ("max_path_error_mm_mean", "max path deviation [mm] (mean over runs)"),

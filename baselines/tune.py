@@ -51,18 +51,18 @@ import logging
 import math
 import sys
 import time
-import types
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, get_args, get_origin, get_type_hints
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from baselines.evaluate import append_record, field_docs, read_records
 from baselines.policy import THESIS_K_P, CascadePolicy
+from baselines.rollout import append_record, read_records
+from robotino_gym import scripting
 from robotino_gym._optional import require
 from robotino_gym.envs.config import DISTURBANCE_PRESETS, PLANTS, PROFILES
 from robotino_gym.envs.tasks import DEFAULT_A_MAX, DEFAULT_V_MAX
@@ -167,47 +167,14 @@ class Args:
 
 def build_parser() -> argparse.ArgumentParser:
     """An argparse parser with one ``--option`` per :class:`Args` field, its docstring as help."""
-    parser = argparse.ArgumentParser(
-        prog="python -m baselines.tune",
-        description=(__doc__ or "").replace("``", ""),
-        formatter_class=_HelpFormatter,
-        allow_abbrev=False,
-    )
-    docs = field_docs(Args)
-    hints = get_type_hints(Args)
-    for f in dataclasses.fields(Args):
-        hint = hints[f.name]
-        if isinstance(hint, types.UnionType):  # X | None
-            hint = next(t for t in hint.__args__ if t is not type(None))
-        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
-        options: dict[str, Any] = {"help": docs.get(f.name, "").replace("``", "")}
-        if hint is bool:
-            options["action"] = "store_true"
-        else:
-            options["default"] = default
-            if get_origin(hint) is list:
-                options.update(type=get_args(hint)[0], nargs="+")
-            else:
-                options["type"] = hint
-            if "choices" in f.metadata:
-                options["choices"] = f.metadata["choices"]
-        parser.add_argument("--" + f.name.replace("_", "-"), dest=f.name, **options)
-    return parser
-
-
-class _HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    """The module docstring as written, and each option's default (unless none) after its help."""
-
-    def _get_help_string(self, action: argparse.Action) -> str | None:
-        if action.default in (None, False):
-            return action.help
-        return super()._get_help_string(action)
+    description = (__doc__ or "").replace("``", "")
+    return scripting.build_parser(Args, "python -m baselines.tune", description)
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:
     """Command line to :class:`Args`; bad values exit with a message naming the option."""
     parser = build_parser()
-    args = Args(**vars(parser.parse_args(argv)))
+    args = scripting.parse_dataclass(Args, argv, parser)
     try:
         check_args(args)
     except ValueError as exc:

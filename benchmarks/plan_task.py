@@ -15,13 +15,13 @@ plan alone and of the whole task. Target: median of the whole task <= 5 ms.
 
 from __future__ import annotations
 
-import argparse
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from robotino_gym.field import LLSFField, random_task
+from robotino_gym.scripting import build_parser, parse_dataclass
 from robotino_gym.trajectory import SinoidProfile, SplinePath
 
 
@@ -43,16 +43,11 @@ class Args:
     """one random field (machine facings) instead of the rulebook's example facings"""
 
 
-def parse_args() -> Args:
-    defaults = Args()
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    for name, value in vars(defaults).items():
-        flag = "--" + name.replace("_", "-")
-        if isinstance(value, bool):
-            parser.add_argument(flag, action="store_true")
-        else:
-            parser.add_argument(flag, type=type(value), default=value)
-    return Args(**vars(parser.parse_args()))
+def parse_args(argv: list[str] | None = None) -> Args:
+    description = (__doc__ or "").split("\n\n")[0]
+    return parse_dataclass(
+        Args, argv, build_parser(Args, "python -m benchmarks.plan_task", description)
+    )
 
 
 def run(args: Args) -> dict[str, float]:

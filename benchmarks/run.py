@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import importlib.metadata
 import json
 import math
 import os
@@ -51,6 +50,7 @@ import numpy as np
 import robotino_gym  # registers the environments
 from benchmarks import plan_task
 from robotino_gym.io import atomic_write_json
+from robotino_gym.scripting import git_info, package_versions
 
 ENV_ID = "robotino_gym/SplineTracking-v1"
 CARTPOLE_ID = "CartPole-v1"
@@ -262,14 +262,6 @@ def _reset_times_ms(env: gym.Env, count: int) -> list[float]:
     return times
 
 
-def _median(values: list[float]) -> float:
-    return float(np.median(values))
-
-
-def _collect() -> None:
-    gc.collect()
-
-
 # ---------------------------------------------------------------------- measurements
 def measure_single(budget: Budget, rng: np.random.Generator) -> dict[str, Any]:
     """Single env vs CartPole-v1: steps/s, episodes/s, reset latency."""
@@ -293,7 +285,7 @@ def measure_single(budget: Budget, rng: np.random.Generator) -> dict[str, Any]:
     _single_rate(env, actions, budget.warmup_time)
     _single_rate(cartpole, cp_actions, budget.warmup_time)
     for _ in range(budget.repeats):
-        _collect()
+        gc.collect()
         samples["single_env_steps_per_s"].append(_single_rate(env, actions, budget.min_time))
         samples["cartpole_steps_per_s"].append(_single_rate(cartpole, cp_actions, budget.min_time))
         rate, length = _episode_rate(env, actions, budget.min_time)
@@ -311,7 +303,7 @@ def measure_single(budget: Budget, rng: np.random.Generator) -> dict[str, Any]:
     resets: list[float] = []
     cp_resets: list[float] = []
     for _ in range(budget.repeats):
-        _collect()
+        gc.collect()
         resets += _reset_times_ms(reset_env, budget.reset_samples)
         cp_resets += _reset_times_ms(cartpole, budget.reset_samples)
     planning = plan_task.run(
@@ -323,11 +315,11 @@ def measure_single(budget: Budget, rng: np.random.Generator) -> dict[str, Any]:
     )
     for e in (env, cartpole, reset_env):
         e.close()
-    out: dict[str, Any] = {k: _median(v) for k, v in samples.items()}
+    out: dict[str, Any] = {k: float(np.median(v)) for k, v in samples.items()}
     out.update(
-        reset_ms_median=_median(resets),
+        reset_ms_median=float(np.median(resets)),
         reset_ms_p95=float(np.percentile(resets, 95)),
-        cartpole_reset_ms_median=_median(cp_resets),
+        cartpole_reset_ms_median=float(np.median(cp_resets)),
         cartpole_reset_ms_p95=float(np.percentile(cp_resets, 95)),
         plan_task_ms_median=planning["task_median_ms"],
     )
@@ -358,17 +350,17 @@ def measure_batch(budget: Budget, rng: np.random.Generator) -> dict[str, Any]:
             e.reset(seed=0)
             _batch_rate(e, actions, budget.warmup_time)
         for _ in range(budget.repeats):
-            _collect()
+            gc.collect()
             for store, e, actions in runs:
                 store.append(_batch_rate(e, actions, budget.min_time))
         for _, e, _ in runs:
             e.close()
         del runs, envs, cartpole
-        _collect()
+        gc.collect()
     return {
-        "batch_env_steps_per_s": {k: _median(v) for k, v in ours.items()},
-        "cartpole_vec_steps_per_s": {k: _median(v) for k, v in cart.items()},
-        "motor_batch_env_steps_per_s": _median(motor),
+        "batch_env_steps_per_s": {k: float(np.median(v)) for k, v in ours.items()},
+        "cartpole_vec_steps_per_s": {k: float(np.median(v)) for k, v in cart.items()},
+        "motor_batch_env_steps_per_s": float(np.median(motor)),
         "samples": {
             "batch_env_steps_per_s": ours,
             "cartpole_vec_steps_per_s": cart,
@@ -412,7 +404,7 @@ def measure_ppo(budget: Budget) -> dict[str, Any]:
         samples: dict[str, list[float]] = {k: [] for k in models}
         for _ in range(b.ppo_repeats):
             for key, model in models.items():
-                _collect()
+                gc.collect()
                 before = model.num_timesteps
                 start = time.perf_counter()
                 model.learn(b.ppo_iterations * iteration, reset_num_timesteps=False)
@@ -422,7 +414,7 @@ def measure_ppo(budget: Budget) -> dict[str, Any]:
         torch.set_num_threads(threads)
         for v in variants.values():
             v.close()
-    out: dict[str, Any] = {k: _median(v) for k, v in samples.items()}
+    out: dict[str, Any] = {k: float(np.median(v)) for k, v in samples.items()}
     out["samples"] = samples
     out["ppo_settings"] = {k: v for k, v in settings.items() if k != "policy_kwargs"} | {
         "n_envs": b.ppo_n_envs,
@@ -487,29 +479,14 @@ def rss_child(n: int, steps: int, task_pool: int) -> dict[str, float]:
 
 
 def machine_info() -> dict[str, Any]:
-    def version(dist: str) -> str:
-        try:
-            return importlib.metadata.version(dist)
-        except importlib.metadata.PackageNotFoundError:
-            return "absent"
-
+    versions = {k: v or "absent" for k, v in package_versions().items()}
     cpu = ""
     try:
         with open("/proc/cpuinfo") as f:
             cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), "")
     except OSError:
         pass
-    try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            check=False,
-            timeout=10,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        commit = ""
+    commit = git_info(ROOT)["commit"] or ""
     return {
         "cpu_count": os.cpu_count(),
         "cpu_affinity": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
@@ -517,12 +494,12 @@ def machine_info() -> dict[str, Any]:
         "platform": platform.platform(),
         "python": platform.python_version(),
         "numpy": np.__version__,
-        "scipy": version("scipy"),
+        "scipy": versions["scipy"],
         "gymnasium": gym.__version__,
-        "stable_baselines3": version("stable_baselines3"),
-        "torch": version("torch"),
+        "stable_baselines3": versions["stable_baselines3"],
+        "torch": versions["torch"],
         "robotino_gym": robotino_gym.__version__,
-        "git_commit": commit,
+        "git_commit": commit[:7],
         "load_average_start": list(os.getloadavg()),
     }
 
@@ -710,14 +687,9 @@ def table(r: dict[str, Any]) -> str:
     return "\n".join(out)
 
 
-def write_json(path: str | os.PathLike, results: dict[str, Any]) -> None:
-    """Write ``results`` to ``path`` atomically (:func:`robotino_gym.io.atomic_write_json`)."""
-    atomic_write_json(path, results, indent=2)
-
-
 def parse_args(argv: list[str] | None = None) -> Args:
     defaults = Args()
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
     parser.add_argument("--quick", action="store_true", help="under two minutes, every key")
     parser.add_argument("--json", default=defaults.json, help="write the results to this file")
     parser.add_argument("--repeats", type=int, default=defaults.repeats, help="repeats per figure")
@@ -747,7 +719,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any] | None:
             raise RuntimeError(f"benchmark figure {key} is not finite: {value}")
     print(table(results))
     if args.json:
-        write_json(args.json, results)
+        atomic_write_json(args.json, results, indent=2)
     return results
 
 

@@ -23,7 +23,6 @@ exit code is 1 on any failure.
 
 from __future__ import annotations
 
-import argparse
 import gc
 import math
 import sys
@@ -36,6 +35,7 @@ import gymnasium as gym
 import numpy as np
 
 import robotino_gym  # registers the environments
+from robotino_gym.scripting import build_parser, parse_dataclass
 
 TRACKING, PATH = robotino_gym.ENV_IDS[:2]  # the current versions
 #: Robots of the fresh-task case at most (every reset of it plans a task, ~10 ms).
@@ -297,11 +297,8 @@ def summary(report: SoakReport) -> str:
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    defaults = Args()
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    for name, value in vars(defaults).items():
-        parser.add_argument("--" + name.replace("_", "-"), type=type(value), default=value)
-    return Args(**vars(parser.parse_args(argv)))
+    description = (__doc__ or "").split("\n\n")[0]
+    return parse_dataclass(Args, argv, build_parser(Args, "python -m benchmarks.soak", description))
 
 
 def main(argv: list[str] | None = None) -> int:

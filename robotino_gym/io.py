@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -37,3 +39,17 @@ def atomic_write_json(path: str | os.PathLike[str], data: Any, **dumps: Any) -> 
     """
     options = {"indent": 1, "allow_nan": False, **dumps}
     return atomic_write_text(path, json.dumps(data, **options) + "\n")
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """A temporary sibling of ``path`` (same suffix) for a writer that takes a file name; it
+    replaces ``path`` when the block ends without an error, and is removed when it raises."""
+    p = Path(path)
+    tmp = p.with_name(f".{p.stem}.tmp{p.suffix}")
+    try:
+        yield tmp
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    os.replace(tmp, p)

@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from baselines import evaluate, report
+from baselines import evaluate, report, rollout, saved_model
 from robotino_gym.envs.config import DISTURBANCE_ITEMS, NONE, REALISTIC, EnvConfig
 from robotino_gym.field import example_tracks, thesis_tracks
+from robotino_gym.scripting import field_docs
 
 THESIS = {"plant": "first_order", "disturbances": "none", "dt": 0.02, "k_p": 8.0}
 JSON_TRACK_KEYS = {
@@ -35,7 +36,7 @@ def test_baseline_meets_the_thesis_bounds(source, tracks):
     <= 20 mm, goal deviation <= 1.04 mm (the thesis' real-robot bounds) on every track."""
     names = [t.name for t in tracks]
     assert all(t.v_max == 0.5 and t.a_max == 0.35 for t in tracks)
-    records = evaluate.run_episodes(
+    records = rollout.run_episodes(
         "baseline",
         "SplineTracking-v0",
         {**THESIS, "tasks": source},
@@ -84,7 +85,7 @@ def test_smoke_json(smoke):
 
 def test_smoke_jsonl(smoke):
     out, result = smoke
-    records = evaluate.read_records(out / evaluate.RECORDS_FILE)
+    records = rollout.read_records(out / evaluate.RECORDS_FILE)
     assert len(records) == 3
     by_name = {t["name"]: t for t in result["tracks"]}
     for r in records:
@@ -118,7 +119,7 @@ def test_resume_skips_finished_episodes(tmp_path):
     # an interrupted run: two complete lines and a torn third one
     path.write_text(lines[0] + "\n" + lines[1] + "\n" + lines[2][: len(lines[2]) // 2])
     result = evaluate.main([*args, "--resume"])
-    records = evaluate.read_records(path)
+    records = rollout.read_records(path)
     assert len(records) == 3  # the torn line is skipped, only the missing episode was run
     assert records[:2] == [json.loads(lines[0]), json.loads(lines[1])]
     redo, first = records[2], json.loads(lines[2])
@@ -128,7 +129,7 @@ def test_resume_skips_finished_episodes(tmp_path):
     evaluate.main([*args, "--resume"])  # nothing left to do
     assert len(path.read_text().splitlines()) == 4  # 3 records + the torn line's remains
     evaluate.main([*args, "--resume", "--plant", "kinematic"])  # other settings: run anew
-    assert len(evaluate.read_records(path)) == 6
+    assert len(rollout.read_records(path)) == 6
 
 
 # --------------------------------------------------------------------------- statistics
@@ -158,7 +159,7 @@ def test_summarise_means_max_and_std():
         record("a", 1, 100.0, 19.0, 1.0, success=False),
         record("b", 0, 50.0, 10.0, 0.2),
     ]
-    s = evaluate.summarise(records)
+    s = rollout.summarise(records)
     assert s["episodes"] == 3 and s["success_rate"] == pytest.approx(2 / 3)
     a, b = s["tracks"]
     assert (a["name"], b["name"]) == ("a", "b")
@@ -191,20 +192,22 @@ def test_ablation_switches_one_item_at_a_time():
 
 
 def test_args_all_have_help_and_defaults():
-    docs = evaluate.field_docs(evaluate.Args)
+    docs = field_docs(evaluate.Args)
     assert set(docs) == {f for f in evaluate.Args.__dataclass_fields__}
     args = evaluate.parse_args([])
-    assert args.policy == ["baseline"] and args.tracks is None and args.out == "results"
-    args = evaluate.parse_args(["--policy", "baseline", "--policy", "m.zip", "--resume"])
+    assert args.policy == ["baseline"] and args.tracks is None and args.out is None
+    args = evaluate.parse_args(
+        ["--policy", "baseline", "--policy", "m.zip", "--resume", "--out", "x"]
+    )
     assert args.policy == ["baseline", "m.zip"] and args.resume
 
 
 def test_default_episodes():
-    args = evaluate.parse_args([])
-    assert evaluate._episodes(args, "thesis", {}) == 10
-    assert evaluate._episodes(args, "examples", {}) == 1
-    assert evaluate._episodes(args, "examples", {"start_noise": 0.01}) == 10
-    assert evaluate._episodes(evaluate.parse_args(["--episodes", "3"]), "thesis", {}) == 3
+    assert rollout.default_episodes("thesis", {}) == 10
+    assert rollout.default_episodes("llsf", {}) == 20
+    assert rollout.default_episodes("examples", {"disturbances": "none"}) == 1
+    assert rollout.default_episodes("examples", {"start_noise": 0.01}) == 10
+    assert rollout.default_episodes("examples", {"disturbances": "realistic"}) == 10
 
 
 # --------------------------------------------------------------------------- thesis numbers
@@ -249,33 +252,33 @@ def test_load_sb3_model_with_vecnormalize(tmp_path):
         pickle.dump(venv, f)
 
     env = gym.make("robotino_gym/SplineTracking-v0", **kwargs)
-    policy = evaluate.load_policy(str(run / "model.zip"), env)  # algo from the folder name
-    assert isinstance(policy, evaluate.NormalizedPolicy)
+    policy = saved_model.load_policy(str(run / "model.zip"), env)  # algo from the folder name
+    assert isinstance(policy, saved_model.NormalizedPolicy)
     obs, _ = env.reset(seed=0)
     action, _ = policy.predict(obs)
     expected, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
     np.testing.assert_array_equal(action, expected)
-    records = evaluate.run_episodes(
+    records = rollout.run_episodes(
         policy, "SplineTracking-v0", kwargs, ["lane_change"], 1, seed=0, progress=False
     )
     assert len(records) == 1 and records[0]["track"] == "lane_change"
     # settings that change what an action means are checked against the model's record
     (run / "env_kwargs.json").write_text(json.dumps({**kwargs, "time_warp": 1.0}))
     with pytest.raises(ValueError, match=r"time_warp=1.0 \(env: 0.5\).*--env-kwargs"):
-        evaluate.load_policy(str(run / "model.zip"), env)
+        saved_model.load_policy(str(run / "model.zip"), env)
     warped = gym.make("robotino_gym/SplineTracking-v0", **kwargs, time_warp=1.0)
     assert isinstance(
-        evaluate.load_policy(str(run / "model.zip"), warped), evaluate.NormalizedPolicy
+        saved_model.load_policy(str(run / "model.zip"), warped), saved_model.NormalizedPolicy
     )
     residual = gym.make("robotino_gym/SplineTracking-v0", **kwargs, action="residual")
     with pytest.raises(ValueError, match=r"action='twist' \(env: 'residual'\)"):
-        evaluate.check_training_settings("m", residual, {**kwargs, "time_warp": 0.5})
+        saved_model.check_training_settings("m", residual, {**kwargs, "time_warp": 0.5})
     unnamed = tmp_path / "model.zip"
     unnamed.write_bytes(b"")
     with pytest.raises(ValueError, match="algo"):
-        evaluate.load_policy(str(unnamed), env)
+        saved_model.load_policy(str(unnamed), env)
     with pytest.raises(ValueError, match="policy must be"):
-        evaluate.load_policy(str(tmp_path / "missing.zip"), env)
+        saved_model.load_policy(str(tmp_path / "missing.zip"), env)
 
 
 def test_estimation_floor_separates_the_estimate_from_the_controller(capsys):

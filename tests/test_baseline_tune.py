@@ -9,7 +9,7 @@ import pytest
 
 import robotino_gym  # noqa: F401  (registers the environments)
 from baselines import tune
-from baselines.evaluate import run_episodes
+from baselines.rollout import run_episodes
 from robotino_gym.envs.config import EnvConfig
 from robotino_gym.field.validation import packaged_paths
 from robotino_gym.trajectory import (

@@ -14,6 +14,7 @@ import pytest
 import robotino_gym
 from benchmarks import run as bench
 from benchmarks import soak
+from robotino_gym.io import atomic_write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 SCALARS = (
@@ -95,13 +96,13 @@ def test_table_shows_each_verdict(smoke):
     assert "batch env N=4096 env-steps/s" in text and "CartPole sync-vector N=4096" in text
 
 
-def test_write_json_replaces_atomically_and_keeps_old_file_on_error(tmp_path):
+def test_atomic_write_json_replaces_atomically_and_keeps_old_file_on_error(tmp_path):
     path = tmp_path / "out.json"
-    bench.write_json(path, {"a": 1.0})
-    bench.write_json(path, {"a": 2.0})
+    atomic_write_json(path, {"a": 1.0})
+    atomic_write_json(path, {"a": 2.0})
     assert json.loads(path.read_text()) == {"a": 2.0}
     with pytest.raises(ValueError):
-        bench.write_json(path, {"a": float("nan")})
+        atomic_write_json(path, {"a": float("nan")})
     assert json.loads(path.read_text()) == {"a": 2.0}
     assert [p.name for p in tmp_path.iterdir()] == ["out.json"]
 

@@ -154,7 +154,7 @@ def test_baseline_acts_alike_with_and_without_history(action):
 
 
 def test_model_trained_with_history_is_refused_elsewhere():
-    from baselines.evaluate import check_training_settings
+    from baselines.saved_model import check_training_settings
 
     env = gym.make(V1[0], tasks="examples")
     with pytest.raises(ValueError, match="history=3"):

@@ -21,6 +21,8 @@ import robotino_gym
 from baselines import evaluate
 
 pytest.importorskip("stable_baselines3")
+from baselines import rollout, saved_model
+from robotino_gym.scripting import canonical_env_id
 from train import card as agent_card
 from train import train as tt
 
@@ -82,7 +84,7 @@ def test_card_fields_match_the_agent_folder(path: Path) -> None:
     for key in agent_card.REQUIRED_FIELDS:
         assert card[key] is not None, key
     assert f"robotino_gym/{card['env_id']}" in robotino_gym.ENV_IDS
-    assert card["algo"] in evaluate.ALGOS
+    assert card["algo"] in saved_model.ALGOS
     assert card["model"] in ("best", "final")
     assert isinstance(card["seed"], int) and isinstance(card["timesteps"], int)
     if card["model_timesteps"] is not None:
@@ -90,12 +92,12 @@ def test_card_fields_match_the_agent_folder(path: Path) -> None:
     assert card["train_minutes"] > 0
     # the files the claims were measured with are the ones in the folder
     assert card["files"] == agent_card.file_digests(folder)
-    assert set(card["files"]) >= {agent_card.MODEL_FILE, evaluate.TRAINING_SETTINGS_FILE}
-    trained = load(folder / evaluate.TRAINING_SETTINGS_FILE)
+    assert set(card["files"]) >= {agent_card.MODEL_FILE, saved_model.TRAINING_SETTINGS_FILE}
+    trained = load(folder / saved_model.TRAINING_SETTINGS_FILE)
     assert card["env_kwargs"] == trained
     # the training command trains this agent: env, algorithm, seed, budget, env settings
     args = tt.parse_args(command_args(card["command"], agent_card.TRAIN_PREFIX))
-    assert tt.canonical_env_id(args.env) == f"robotino_gym/{card['env_id']}"
+    assert canonical_env_id(args.env) == f"robotino_gym/{card['env_id']}"
     assert (args.algo, args.seed) == (card["algo"], card["seed"])
     assert args.timesteps in (None, card["timesteps"])
     assert args.env_kwargs.items() <= trained.items()
@@ -117,7 +119,7 @@ def test_card_claims_are_complete_and_consistent(path: Path) -> None:
         assert agent_card.claim_id(run.tracks_spec, dist) == claim["id"], where
         if run.tracks_spec == "llsf":
             assert run.seed >= agent_card.DEFAULT_LLSF_SEED, f"{where}: seeds not held out"
-        for key in evaluate.ACTION_MEANING_FIELDS:  # the settings the agent was trained with
+        for key in saved_model.ACTION_MEANING_FIELDS:  # the settings the agent was trained with
             if key in trained:
                 assert run.env_kwargs[key] == trained[key], (where, key)
         for part in (claim, claim["sample"]):
@@ -131,7 +133,7 @@ def test_card_claims_are_complete_and_consistent(path: Path) -> None:
                 assert entry["holds"] == agent_card.within(entry, entry["value"]), (where, name)
         assert claim["holds"] == all(m["holds"] for m in claim["metrics"].values()), where
         sample = claim["sample"]
-        names = [evaluate._track_label(t) for t in run.tracks]
+        names = [rollout.track_label(t) for t in run.tracks]
         assert sample["tracks"] and set(sample["tracks"]) <= set(names), where
         assert 1 <= sample["episodes"] <= run.episodes, where
         assert claim["measured"]["episodes"] == len(run.tracks) * run.episodes, where
@@ -196,7 +198,7 @@ def agent_and_baseline(folder: str, env: str) -> tuple[dict, dict]:
     kwargs = {**settings, "tasks": "examples"}
     model = str(PRETRAINED / folder / "model.zip")
     agent, base = (
-        evaluate.run_episodes(p, env, kwargs, ["lane_change"], 1, seed=0, progress=False)[0]
+        rollout.run_episodes(p, env, kwargs, ["lane_change"], 1, seed=0, progress=False)[0]
         for p in (model, "baseline")
     )
     assert agent["success"] and base["success"]
@@ -218,7 +220,7 @@ def test_spline_tracking_agent_tracks_the_reference_closer_than_the_baseline():
 def test_a_shipped_agent_refuses_other_action_settings():
     model = str(PRETRAINED / "ppo_residual_pathfollowing" / "model.zip")
     with pytest.raises(ValueError, match=r"time_warp=1.0 \(env: 0.5\)"):
-        evaluate.run_episodes(
+        rollout.run_episodes(
             model, "PathFollowing-v0", {"action": "residual", "tasks": "examples"},
             ["lane_change"], 1, seed=0, progress=False,
         )  # fmt: skip

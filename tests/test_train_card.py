@@ -10,6 +10,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 from train import card as agent_card
+from train import run_folder
 from train import train as tt
 
 AGENT = agent_card.PRETRAINED_DIR / "ppo_residual_pathfollowing"
@@ -30,7 +31,7 @@ def run(tmp_path: Path) -> Path:
         hyperparams={"policy": "MlpPolicy"},
         args={"algo": "ppo", "env": "PathFollowing-v0", "seed": 0},
     ).save(folder)
-    (folder / tt.META_FILE).write_text(
+    (folder / run_folder.META_FILE).write_text(
         json.dumps(
             {
                 "git": {"commit": "0123abcd", "dirty": False},
@@ -38,7 +39,9 @@ def run(tmp_path: Path) -> Path:
             }
         )
     )
-    (folder / tt.STATS_FILE).write_text(json.dumps({"timesteps": 2_000_000, "wall_time_s": 660}))
+    (folder / run_folder.STATS_FILE).write_text(
+        json.dumps({"timesteps": 2_000_000, "wall_time_s": 660})
+    )
     (folder / "final").mkdir()
     for name in agent_card.AGENT_FILES:
         shutil.copyfile(AGENT / name, folder / "final" / name)

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from robotino_gym.metrics import METRIC_UNITS, cvar
-from train import compare
+from train import compare, run_folder
 from train import train as tt
 
 ENV_ID = "robotino_gym/SplineTracking-v1"
@@ -51,9 +51,9 @@ def runs(
     )
     twin = run.with_name(run.name.replace("__ppo__0__", "__ppo__1__"))
     shutil.copytree(run, twin)
-    cfg = yaml.safe_load((twin / tt.CONFIG_FILE).read_text())
+    cfg = yaml.safe_load((twin / run_folder.CONFIG_FILE).read_text())
     cfg["seed"] = cfg["args"]["seed"] = 1
-    (twin / tt.CONFIG_FILE).write_text(yaml.safe_dump(cfg, sort_keys=False))
+    (twin / run_folder.CONFIG_FILE).write_text(yaml.safe_dump(cfg, sort_keys=False))
     return [run, twin], track
 
 
@@ -116,7 +116,7 @@ def test_comparison_outputs(runs: tuple[list[Path], Path], tmp_path: Path) -> No
 
     # without disturbances the episodes are deterministic: the comparison's baseline (twist
     # commands from the observation) equals the training's (the env's own cascade, residual 0)
-    trained_baseline = json.loads((folders[0] / tt.BASELINE_FILE).read_text())
+    trained_baseline = json.loads((folders[0] / run_folder.BASELINE_FILE).read_text())
     none_base = saved["conditions"][0]["policies"][0]["stats"]["metrics"]
     for key in ("rms_path_error_mm", "max_path_error_mm", "transport_time_s"):
         assert none_base[key]["mean"] == pytest.approx(trained_baseline[key], rel=1e-4)
@@ -170,10 +170,10 @@ def test_a_changed_preset_is_reported(runs: tuple[list[Path], Path], tmp_path: P
     shutil.copytree(folders[0], run)
     cfg = tt.RunConfig.load(run)
     assert compare.preset_drift(run, cfg) is None
-    meta = json.loads((run / tt.META_FILE).read_text())
-    assert meta["disturbances"] == tt.resolved_disturbances(cfg.env_kwargs)
+    meta = json.loads((run / run_folder.META_FILE).read_text())
+    assert meta["disturbances"] == run_folder.resolved_disturbances(cfg.env_kwargs)
     meta["disturbances"]["latency_steps"] = 3  # as if the preset had meant 3 steps then
-    (run / tt.META_FILE).write_text(json.dumps(meta))
+    (run / run_folder.META_FILE).write_text(json.dumps(meta))
     note = compare.preset_drift(run, cfg)
     assert note is not None and "'latency_steps': (3, 0)" in note
 

@@ -17,7 +17,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import LinearSchedule
 
-from baselines.evaluate import NormalizedPolicy, load_policy
+from baselines.saved_model import NormalizedPolicy, load_policy
+from robotino_gym.scripting import build_parser, canonical_env_id, field_docs
+from train import callbacks, run_folder, zoo
 from train import train as tt
 
 #: Tiny hyperparameters per algorithm (zoo layout), 2 workers, 16-unit networks.
@@ -133,13 +135,13 @@ class Recorder(BaseCallback):
 
 # ---------------------------------------------------------------------------- configuration
 def test_help_documents_every_option() -> None:
-    text = tt.build_parser().format_help()
+    text = build_parser(tt.Args, "python -m train.train").format_help()
     for name in (
         "algo", "env", "env-kwargs", "timesteps", "n-envs", "seed", "config", "run-dir",
         "resume", "eval-freq", "eval-episodes", "checkpoint-freq", "hyperparams",
     ):  # fmt: skip
         assert f"--{name}" in text
-    docs = tt.field_docs(tt.Args)
+    docs = field_docs(tt.Args)
     assert set(docs) == {f for f in tt.Args.__dataclass_fields__}
     assert all(docs.values())
 
@@ -159,16 +161,16 @@ def test_parse_args_json_and_defaults() -> None:
 
 
 def test_env_id_prefix_is_optional() -> None:
-    assert tt.canonical_env_id("PathFollowing-v0") == "robotino_gym/PathFollowing-v0"
-    assert tt.canonical_env_id(ENV_ID) == ENV_ID
+    assert canonical_env_id("PathFollowing-v0") == "robotino_gym/PathFollowing-v0"
+    assert canonical_env_id(ENV_ID) == ENV_ID
     with pytest.raises(ValueError, match="env must be one of"):
-        tt.canonical_env_id("CartPole-v1")
+        canonical_env_id("CartPole-v1")
 
 
 def test_zoo_strings_are_parsed_without_eval() -> None:
     import torch
 
-    kw = tt.parse_python_literal(
+    kw = zoo.parse_python_literal(
         "dict(log_std_init=-2.0, net_arch=dict(pi=[64, 64], vf=[32]), activation_fn=nn.Tanh)",
         "policy_kwargs",
     )
@@ -178,11 +180,11 @@ def test_zoo_strings_are_parsed_without_eval() -> None:
         "activation_fn": torch.nn.Tanh,
     }
     with pytest.raises(ValueError, match="policy_kwargs: unsupported expression"):
-        tt.parse_python_literal("__import__('os').getcwd()", "policy_kwargs")
+        zoo.parse_python_literal("__import__('os').getcwd()", "policy_kwargs")
 
 
 def test_algo_kwargs_follow_rl_zoo() -> None:
-    policy, kw, normalize = tt.algo_kwargs(
+    policy, kw, normalize = zoo.algo_kwargs(
         {
             "policy": "MlpPolicy",
             "normalize": True,
@@ -204,29 +206,29 @@ def test_algo_kwargs_follow_rl_zoo() -> None:
     assert isinstance(kw["action_noise"], NormalActionNoise)
     assert "noise_std" not in kw and "normalize" not in kw
     with pytest.raises(ValueError, match="frame_stack"):
-        tt.algo_kwargs({"frame_stack": 4}, 3)
+        zoo.algo_kwargs({"frame_stack": 4}, 3)
     with pytest.raises(ValueError, match="learning_rate"):
-        tt.algo_kwargs({"learning_rate": "exp_1e-3"}, 3)
+        zoo.algo_kwargs({"learning_rate": "exp_1e-3"}, 3)
 
 
 def test_shipped_configs_cover_both_envs_in_zoo_layout() -> None:
-    for algo in tt.ALGOS:
-        table = yaml.safe_load((tt.CONFIG_DIR / f"{algo}.yml").read_text())
+    for algo in zoo.ALGOS:
+        table = yaml.safe_load((zoo.CONFIG_DIR / f"{algo}.yml").read_text())
         for env_id in ("robotino_gym/SplineTracking-v0", "robotino_gym/PathFollowing-v0"):
             entry = dict(table[env_id])
             assert entry["env_kwargs"]["action"] == "residual"
             assert {"n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs"} <= set(entry)
             for key in ("n_envs", "n_timesteps", "env_kwargs"):
                 entry.pop(key)
-            tt.algo_kwargs(entry, 3)  # every entry is understood
-    ppo = yaml.safe_load((tt.CONFIG_DIR / "ppo.yml").read_text())
+            zoo.algo_kwargs(entry, 3)  # every entry is understood
+    ppo = yaml.safe_load((zoo.CONFIG_DIR / "ppo.yml").read_text())
     for env_id in ("robotino_gym/SplineTracking-v1", "robotino_gym/PathFollowing-v1"):
         entry = dict(ppo[env_id])
         assert entry["env_kwargs"]["action"] == "twist"  # plain agents on the bounded reward
         assert "norm_obs=False" in entry["normalize"]
         for key in ("n_envs", "n_timesteps", "env_kwargs"):
             entry.pop(key)
-        tt.algo_kwargs(entry, 3)
+        zoo.algo_kwargs(entry, 3)
 
 
 # ---------------------------------------------------------------------------- tiny runs
@@ -303,10 +305,10 @@ def test_tiny_run_writes_a_complete_run_folder(
     action, _ = policy.predict(obs, deterministic=True)
     assert action.shape == (3,) and np.all(np.abs(action) <= 1.0)
     best = max(lines, key=lambda x: x["agent"]["selection_score"])["agent"]
-    again = tt.evaluate(policy, ENV_ID, cfg.eval_env_kwargs, 1, cfg.args["eval_seed"])
-    for key in tt.EVAL_METRICS:
+    again = callbacks.evaluate(policy, ENV_ID, cfg.eval_env_kwargs, 1, cfg.args["eval_seed"])
+    for key in callbacks.EVAL_METRICS:
         assert again[key] == pytest.approx(best[key], rel=1e-6, abs=1e-9)
-    final = tt.ALGOS[algo].load(run / "final" / "model.zip")
+    final = zoo.ALGOS[algo].load(run / "final" / "model.zip")
     assert final.num_timesteps == 2000
 
 
@@ -382,7 +384,7 @@ def test_resume_restores_the_replay_buffer(files: dict[str, Path], tmp_path: Pat
 
 def test_resume_needs_a_checkpoint(files: dict[str, Path], tmp_path: Path) -> None:
     cfg = tt.RunConfig.from_args(_args(files, "ppo", tmp_path))
-    run = tt.new_run_folder(cfg, tmp_path)
+    run = run_folder.new_run_folder(cfg, tmp_path)
     cfg.save(run)
     with pytest.raises(ValueError, match="no complete checkpoint"):
         tt.train(tt.Args(resume=str(run)))

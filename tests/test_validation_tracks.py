@@ -8,7 +8,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from baselines import evaluate
+from baselines import rollout
 from robotino_gym.envs import SplineTrackingEnv
 from robotino_gym.envs.config import TASK_SOURCES, EnvConfig
 from robotino_gym.envs.tasks import DEFAULT_A_MAX, DEFAULT_V_MAX
@@ -75,11 +75,11 @@ def test_tracks_keep_the_planners_clearance_on_the_default_field():
 
 
 def test_validation_is_a_task_source():
-    assert "validation" in TASK_SOURCES and "validation" in evaluate.TRACK_SOURCES
+    assert "validation" in TASK_SOURCES and "validation" in rollout.TRACK_SOURCES
     EnvConfig(tasks="validation")
     env = SplineTrackingEnv(tasks="validation")
     assert env.tasks.track_names == [t.name for t in validation_tracks()]
-    tasks, names = evaluate.track_source("validation")
+    tasks, names = rollout.track_source("validation")
     assert tasks == "validation" and names == env.tasks.track_names
 
 
@@ -92,7 +92,7 @@ def test_baseline_succeeds_on_validation_tracks(disturbances, names):
     (the full check: ``python -m baselines.evaluate --tracks validation --disturbances
     realistic``, 10 runs per track)."""
     names = names or [t.name for t in validation_tracks()]
-    records = evaluate.run_episodes(
+    records = rollout.run_episodes(
         "baseline",
         "SplineTracking-v1",
         {"tasks": "validation", "disturbances": disturbances},

@@ -17,8 +17,8 @@ Given a run folder of ``train.train`` (``config.yml``, ``meta.json``, ``train_st
 training record is read from it; given an agent folder without a run record, from its existing
 card and the options. ``--ship NAME`` first copies the run's ``best/`` (or ``final/``) model with
 its ``vecnormalize.pkl`` and ``env_kwargs.json`` to ``train/pretrained/NAME/``. The claims are
-measured in-process with :func:`baselines.evaluate.run_episodes` and
-:func:`baselines.evaluate.overall`, exactly as the command would; the card is written atomically.
+measured in-process with :func:`baselines.rollout.run_episodes` and
+:func:`baselines.rollout.overall`, exactly as the command would; the card is written atomically.
 By default every agent claims success (at least :data:`DEFAULT_MIN_SUCCESS`) and its errors on
 the example and thesis tracks with the disturbance presets ``none`` and ``realistic``, and on
 held-out random LLSF tasks (``--llsf-episodes`` episodes from ``--llsf-seed``) with both.
@@ -45,27 +45,43 @@ from typing import Any
 import yaml
 
 from baselines import evaluate
+from baselines.rollout import (
+    SUMMARY_METRICS,
+    TRACK_SOURCES,
+    default_episodes,
+    overall,
+    run_episodes,
+    track_label,
+    track_source,
+)
+from baselines.saved_model import (
+    AGENT_FILES,
+    ALGOS,
+    CARD_FILE,
+    MODEL_FILE,
+    TRAINING_ONLY_FIELDS,
+    TRAINING_SETTINGS_FILE,
+    VECNORMALIZE_FILE,
+    read_card,
+    training_env_kwargs,
+)
 from robotino_gym.envs.config import DISTURBANCE_ITEMS
 from robotino_gym.io import atomic_write_json
-from train.train import (
-    CONFIG_FILE,
-    META_FILE,
-    STATS_FILE,
+from robotino_gym.metrics import ESTIMATE_METRICS
+from robotino_gym.scripting import (
     build_parser,
     canonical_env_id,
     git_info,
+    parse_dataclass,
     short_env_id,
 )
+from train.run_folder import CONFIG_FILE, META_FILE, STATS_FILE
 
 log = logging.getLogger("train.card")
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 PRETRAINED_DIR = REPO_ROOT / "train" / "pretrained"
-CARD_FILE = "card.json"
 CARD_FORMAT = 1
-MODEL_FILE = "model.zip"
-#: Files of an agent folder that the card fingerprints (``vecnormalize.pkl`` when present).
-AGENT_FILES = (MODEL_FILE, evaluate.VECNORMALIZE_FILE, evaluate.TRAINING_SETTINGS_FILE)
 #: The command every claim runs (its arguments follow).
 EVALUATE_PREFIX = ("python", "-m", "baselines.evaluate")
 TRAIN_PREFIX = ("python", "-m", "train.train")
@@ -131,8 +147,8 @@ DEFAULT_LLSF_EPISODES = 20
 
 def claimable_metrics() -> tuple[str, ...]:
     """Names a claim may bound: the numeric figures of ``results.json``'s ``overall``."""
-    names = ("success_rate", "collision_rate", *evaluate.SUMMARY_METRICS)
-    names += tuple(evaluate.ESTIMATE_METRICS)
+    names = ("success_rate", "collision_rate", *SUMMARY_METRICS)
+    names += tuple(ESTIMATE_METRICS)
     names += tuple(f"{k}_mean" for k in names if k.startswith("max_"))
     return names
 
@@ -182,7 +198,7 @@ class Args:
     """Episodes of the first track that form each claim's sample (re-measured by the tests)."""
     env: str | None = None
     """Env id the agent was trained on (agent folder without a run record or card)."""
-    algo: str | None = field(default=None, metadata={"choices": tuple(evaluate.ALGOS)})
+    algo: str | None = field(default=None, metadata={"choices": tuple(ALGOS)})
     """SB3 algorithm (agent folder without a run record or card)."""
     train_seed: int | None = None
     """Training seed (agent folder without a run record or card)."""
@@ -203,9 +219,7 @@ class Args:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:
-    parser = build_parser(Args, "python -m train.card")
-    parser.allow_abbrev = False
-    return Args(**vars(parser.parse_args(argv)))
+    return parse_dataclass(Args, argv, build_parser(Args, "python -m train.card"))
 
 
 # ============================================================================ claims
@@ -271,26 +285,18 @@ def parse_claim_command(command: str) -> ClaimRun:
         raise ValueError(
             f"command must evaluate one model (one --policy PATH.zip), got {command!r}"
         )
-    extra = json.loads(args.env_kwargs)
-    if not isinstance(extra, dict):
-        raise ValueError(f"command: --env-kwargs must be a JSON object, got {args.env_kwargs!r}")
     spec = args.tracks or "examples"
-    source = spec if spec in evaluate.TRACK_SOURCES else str(_from_root(spec))
-    tasks, names = evaluate.track_source(source)
-    env_kwargs = {
-        **evaluate.THESIS_SETTINGS,
-        "plant": args.plant,
-        "disturbances": args.disturbances,
-        "tasks": tasks,
-        **extra,
-    }
+    source = spec if spec in TRACK_SOURCES else str(_from_root(spec))
+    tasks, names = track_source(source)
+    policy = args.policy[0]
+    setting = evaluate.env_setting(args, str(_from_root(policy)), tasks)
     return ClaimRun(
         policy=args.policy[0],
         algo=args.algo,
         env_id=args.env,
-        env_kwargs=env_kwargs,
+        env_kwargs=setting.env_kwargs,
         tracks=names,
-        episodes=evaluate._episodes(args, spec, extra),
+        episodes=args.episodes or default_episodes(spec, setting.env_kwargs),
         seed=args.seed,
         tracks_spec=spec,
     )
@@ -319,7 +325,7 @@ def run_claim(
     run = parse_claim_command(command)
     names = run.tracks
     if tracks is not None:
-        known = {evaluate._track_label(t): t for t in run.tracks}
+        known = {track_label(t): t for t in run.tracks}
         unknown = [t for t in tracks if t not in known]
         if unknown or not tracks:
             raise ValueError(f"tracks must be some of {list(known)}, got {list(tracks)!r}")
@@ -329,7 +335,7 @@ def run_claim(
         if not (isinstance(episodes, int) and 1 <= episodes <= run.episodes):
             raise ValueError(f"episodes must be an int in [1, {run.episodes}], got {episodes!r}")
         n = episodes
-    return evaluate.run_episodes(
+    return run_episodes(
         str(run.policy_path),
         run.env_id,
         run.env_kwargs,
@@ -344,7 +350,7 @@ def run_claim(
 
 def measure(records: Sequence[Mapping[str, Any]], metrics: Sequence[str]) -> dict[str, float]:
     """The ``overall`` figures of ``results.json`` for ``records`` (all episodes pooled)."""
-    pooled = evaluate.overall(records)
+    pooled = overall(records)
     out = {}
     for name in metrics:
         value = pooled.get(name)
@@ -414,7 +420,7 @@ def check(entries: Mapping[str, Mapping[str, Any]], measured: Mapping[str, float
 
 def claim_id(tracks: str, disturbances: str) -> str:
     """``examples/none``; a track file by its stem."""
-    name = tracks if tracks in evaluate.TRACK_SOURCES else Path(tracks).stem
+    name = tracks if tracks in TRACK_SOURCES else Path(tracks).stem
     return f"{name}/{disturbances}"
 
 
@@ -432,20 +438,20 @@ def claim_command(
 
     The env settings are the training ones (``env_kwargs.json``) without their task source,
     disturbance settings (which the claim sets) and training-only fields
-    (:data:`baselines.evaluate.TRAINING_ONLY_FIELDS`).
+    (:data:`baselines.TRAINING_ONLY_FIELDS`).
     """
     extra = {
         k: v
         for k, v in trained.items()
         if k not in ("tasks", "plant", "disturbances", *DISTURBANCE_ITEMS)
-        and k not in evaluate.TRAINING_ONLY_FIELDS
+        and k not in TRAINING_ONLY_FIELDS
     }
     argv = [
         *EVALUATE_PREFIX,
         "--env", short_env_id(canonical_env_id(env_id)),
         "--policy", _relative(policy),
         "--algo", algo,
-        "--tracks", tracks if tracks in evaluate.TRACK_SOURCES else _relative(Path(tracks)),
+        "--tracks", tracks if tracks in TRACK_SOURCES else _relative(Path(tracks)),
         "--plant", str(trained.get("plant", "first_order")),
         "--disturbances", disturbances,
         "--episodes", str(episodes),
@@ -544,9 +550,9 @@ def ship(model_dir: Path, dest: Path, force: bool = False) -> Path:
     folder to the agent folder ``dest``; a folder holding another model needs ``force``."""
     if not (model_dir / MODEL_FILE).is_file():
         raise ValueError(f"folder {str(model_dir)!r} has no {MODEL_FILE} (is the run finished?)")
-    if not (model_dir / evaluate.TRAINING_SETTINGS_FILE).is_file():
+    if not (model_dir / TRAINING_SETTINGS_FILE).is_file():
         raise ValueError(
-            f"folder {str(model_dir)!r} has no {evaluate.TRAINING_SETTINGS_FILE}; the evaluation "
+            f"folder {str(model_dir)!r} has no {TRAINING_SETTINGS_FILE}; the evaluation "
             "needs the training settings beside the model"
         )
     dest.mkdir(parents=True, exist_ok=True)
@@ -558,8 +564,8 @@ def ship(model_dir: Path, dest: Path, force: bool = False) -> Path:
         raise ValueError(
             f"ship: {str(dest)!r} already holds a different model; pass --force to replace it"
         )
-    stale = dest / evaluate.VECNORMALIZE_FILE
-    if stale.is_file() and not (model_dir / evaluate.VECNORMALIZE_FILE).is_file():
+    stale = dest / VECNORMALIZE_FILE
+    if stale.is_file() and not (model_dir / VECNORMALIZE_FILE).is_file():
         stale.unlink()
     for name in AGENT_FILES:
         if (model_dir / name).is_file():
@@ -621,19 +627,12 @@ OPTION_FIELDS = {
 REQUIRED_FIELDS = ("env_id", "algo", "seed", "timesteps", "model", "train_minutes", "command")
 
 
-def read_card(folder: Path) -> dict[str, Any] | None:
-    path = folder / CARD_FILE
-    return json.loads(path.read_text()) if path.is_file() else None
-
-
 def claim_specs(args: Args, env_kwargs: Mapping[str, Any]) -> list[tuple[str, str, int, int]]:
     """``(tracks, disturbances, episodes, seed)`` of every claim of ``args``."""
     specs = []
     for tracks in args.tracks:
-        if tracks not in evaluate.TRACK_SOURCES and not _from_root(tracks).is_file():
-            raise ValueError(
-                f"tracks must be {list(evaluate.TRACK_SOURCES)} or track files, got {tracks!r}"
-            )
+        if tracks not in TRACK_SOURCES and not _from_root(tracks).is_file():
+            raise ValueError(f"tracks must be {list(TRACK_SOURCES)} or track files, got {tracks!r}")
         for disturbances in args.disturbances:
             if tracks == "llsf":
                 specs.append((tracks, disturbances, args.llsf_episodes, args.llsf_seed))
@@ -706,11 +705,11 @@ def write_card(args: Args) -> Path:
         raise ValueError(
             f"{flags}: {str(agent)!r} has no run record and its card does not give them"
         )
-    if card["algo"] not in evaluate.ALGOS:
-        raise ValueError(f"algo must be one of {list(evaluate.ALGOS)}, got {card['algo']!r}")
-    trained = evaluate.training_env_kwargs(agent / MODEL_FILE)
+    if card["algo"] not in ALGOS:
+        raise ValueError(f"algo must be one of {list(ALGOS)}, got {card['algo']!r}")
+    trained = training_env_kwargs(agent / MODEL_FILE)
     if trained is None:
-        raise ValueError(f"folder {str(agent)!r} has no {evaluate.TRAINING_SETTINGS_FILE}")
+        raise ValueError(f"folder {str(agent)!r} has no {TRAINING_SETTINGS_FILE}")
     tolerances = resolve_tolerances(args.tolerances)
     claims = {c["id"]: c for c in card.get("claims") or []}
     for tracks, disturbances, episodes, seed in claim_specs(args, trained):

@@ -32,27 +32,25 @@ from typing import Any
 import numpy as np
 
 from baselines import report
-from baselines.evaluate import (
-    ESTIMATE_METRICS,
-    TRAINING_ONLY_FIELDS,
-    run_episodes,
-    summarise,
-    track_source,
-)
-from robotino_gym._optional import require
+from baselines.rollout import run_episodes, summarise, track_source
+from baselines.saved_model import TRAINING_ONLY_FIELDS
 from robotino_gym.io import atomic_write_text
-from robotino_gym.metrics import METRIC_UNITS, cvar
-from train.train import (
-    BEST_MODEL,
-    FINAL_MODEL,
-    META_FILE,
-    RunConfig,
-    _write_json,
+from robotino_gym.metrics import (
+    ESTIMATE_METRICS,
+    METRIC_UNITS,
+    cvar,
+    metric_axis_label,
+    metric_unit,
+)
+from robotino_gym.scripting import (
     build_parser,
     git_info,
-    resolved_disturbances,
+    parse_dataclass,
+    pyplot,
     short_env_id,
+    write_json,
 )
+from train.run_folder import BEST_MODEL, FINAL_MODEL, META_FILE, RunConfig, resolved_disturbances
 
 #: Metrics reported per policy: the env's episode metrics and the evaluation script's
 #: pose-estimate metrics.
@@ -65,14 +63,6 @@ SEED_STRIDE = 10_000
 KEY_METRICS = ("rms_path_error_mm", "max_path_error_mm", "transport_time_s")
 #: Env settings that only concern the action (the baseline is run once per other setting).
 ACTION_KEYS = ("action", "residual_scale", "time_warp")
-#: Units of the metrics METRIC_UNITS does not list, by the suffix of their name.
-SUFFIX_UNITS = {"_mm2": "mm^2", "_mm": "mm", "_deg": "deg", "_s": "s"}
-
-
-def unit(key: str) -> str:
-    if key in METRIC_UNITS:
-        return METRIC_UNITS[key]
-    return next((u for suffix, u in SUFFIX_UNITS.items() if key.endswith(suffix)), "")
 
 
 @dataclass
@@ -111,7 +101,7 @@ class Args:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:
-    return Args(**vars(build_parser(Args, "python -m train.compare").parse_args(argv)))
+    return parse_dataclass(Args, argv, build_parser(Args, "python -m train.compare"))
 
 
 # ---------------------------------------------------------------------------- policies
@@ -394,7 +384,7 @@ def markdown(result: Mapping[str, Any]) -> str:
              *(_fmt(p["stats"]["cvar10_max_path_error_mm"]) for p in policies)],
         ]  # fmt: skip
         for key in METRICS:
-            name = f"{key} [{unit(key)}]" if unit(key) else key
+            name = f"{key} [{metric_unit(key)}]" if metric_unit(key) else key
             rows.append([name, *(_pm(p["stats"]["metrics"][key]) for p in policies)])
         for key in (
             *(f"{k}_change_pct" for k in KEY_METRICS),
@@ -437,15 +427,9 @@ def _safe(text: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in text)
 
 
-def _pyplot() -> Any:
-    matplotlib = require("matplotlib")
-    matplotlib.use("Agg")
-    return require("matplotlib.pyplot")
-
-
 def plot_bars(cond: Mapping[str, Any], path: Path) -> Path:
     """One panel per key metric (and the CVaR), one bar per policy, error bar = std."""
-    plt = _pyplot()
+    plt = pyplot()
     policies = cond["policies"]
     labels = [p["label"] for p in policies]
     panels = [*KEY_METRICS, "cvar10_max_path_error_mm", "success_rate"]
@@ -459,8 +443,11 @@ def plot_bars(cond: Mapping[str, Any], path: Path) -> Path:
             means, stds = [p["stats"][key] for p in policies], [0.0] * len(policies)
         ax.bar(x, means, yerr=stds, capsize=3, color=[f"C{i}" for i in range(len(labels))])
         ax.set_xticks(x, labels, rotation=25, ha="right", fontsize=7)
-        u = unit(key)
-        ax.set_title(f"{key} [{u}]" if u else key, fontsize=8)
+        label = metric_axis_label("success" if key == "success_rate" else key)
+        if key.startswith("cvar"):
+            label = f"CVaR {CVAR_ALPHA:.0%}, max path deviation [mm]"
+        ax.set_title(label.split(" [")[0], fontsize=8)
+        ax.set_ylabel(label, fontsize=8)
         ax.grid(True, axis="y", alpha=0.3)
     fig.suptitle(f"{short_env_id(cond['env_id'])}, disturbances: {cond['disturbances']}")
     fig.tight_layout()
@@ -530,7 +517,7 @@ def plot_learning_curves(curves: Mapping[str, Mapping[str, Any]], path: Path) ->
     aligned on their evaluation index: the same ``eval_freq`` gives the same steps)."""
     if not curves:
         return None
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(
         len(CURVE_METRICS), 2, figsize=(10, 3.2 * len(CURVE_METRICS)), squeeze=False
     )
@@ -570,7 +557,7 @@ def compare(args: Args) -> dict[str, Any]:
         curves = learning_curves(args.runs)
         if not curves:
             raise ValueError("curves_only: none of the runs has an evaluation log")
-        _write_json(out / "curves.json", curves)
+        write_json(out / "curves.json", curves)
         return {
             "learning_curves": curves,
             "curves_plot": str(plot_learning_curves(curves, out / "curves.png")),
@@ -624,7 +611,13 @@ def compare(args: Args) -> dict[str, Any]:
                 cond["plots"] += [str(p) for p in plot_paths(cond_name, records, out)]
                 summaries = {label: summarise(rs) for label, rs in records.items()}
                 cond["plots"].append(
-                    str(report.plot_comparison(summaries, out / f"tracks_{cond_name}.png"))
+                    str(
+                        report.plot_comparison(
+                            summaries,
+                            out / f"tracks_{cond_name}.png",
+                            env=cond["env_id"],
+                        )
+                    )
                 )
     notes = [n for run in args.runs if (n := preset_drift(Path(run), RunConfig.load(run)))]
     curves = learning_curves(args.runs)
@@ -636,7 +629,7 @@ def compare(args: Args) -> dict[str, Any]:
     }
     if args.plots and (png := plot_learning_curves(curves, out / "curves.png")) is not None:
         result["curves_plot"] = str(png)
-    _write_json(out / "comparison.json", result)
+    write_json(out / "comparison.json", result)
     atomic_write_text(out / "comparison.md", markdown(result))
     return result
 

@@ -52,7 +52,9 @@ from robotino_gym.field.validation import (
     packaged_paths,
     round_waypoints,
 )
-from train.train import RunConfig, build_parser, make_vec
+from robotino_gym.scripting import build_parser, parse_dataclass
+from train.run_folder import RunConfig
+from train.vec_env import make_vec
 
 #: Env settings that shape a drawn task (its layout, path and limits); the runs must agree.
 TASK_KEYS = ("randomize_facings", "clearance", "v_max", "a_max")
@@ -90,7 +92,7 @@ class Args:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:
-    return Args(**vars(build_parser(Args, "python -m train.heldout").parse_args(argv)))
+    return parse_dataclass(Args, argv, build_parser(Args, "python -m train.heldout"))
 
 
 # ---------------------------------------------------------------------------- pools

@@ -130,22 +130,6 @@ def cascade_twist_body(
     return limit_twist(cmd, gains.max_speed, gains.max_yaw_rate)
 
 
-def cascade_twist(
-    pose: ArrayLike,
-    pose_ref: ArrayLike,
-    velocity_ref_world: ArrayLike,
-    gains: CascadeGains,
-) -> NDArray[np.float64]:
-    """Outer-loop command from world-frame poses (SPEC section 7).
-
-    ``pose``, ``pose_ref``: ``(..., 3)`` world poses ``(x, y, phi)``; ``velocity_ref_world``:
-    ``(..., 3)`` reference ``(x_dot, y_dot, phi_dot)``. Returns the limited body twist set-point.
-    """
-    pose = np.asarray(pose, dtype=float)
-    error_body, ff_body = body_frame_errors(pose, pose_ref, velocity_ref_world)
-    return cascade_twist_body(error_body, ff_body, gains)
-
-
 def body_frame_errors(
     pose: ArrayLike, pose_ref: ArrayLike, velocity_ref_world: ArrayLike
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

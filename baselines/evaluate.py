@@ -74,6 +74,10 @@ THESIS_SETTINGS: dict[str, float] = {"dt": 0.02, "k_p": 8.0}
 #: Plant and disturbances of an evaluation when neither the command nor the model sets them.
 DEFAULT_CONDITIONS = {"plant": "first_order", "disturbances": "none"}
 RECORDS_FILE = "episodes.jsonl"
+#: What a run folder was made with (``--resume`` continues only the same settings).
+SETTINGS_FILE = "settings.json"
+#: Options that do not change what a run measures.
+SESSION_OPTIONS = ("out", "json", "resume", "force", "no_progress")
 #: Folder of a run without --out: ``{RESULTS_DIR}/{env}__{tracks}__{time}``.
 RESULTS_DIR = "results"
 
@@ -239,10 +243,33 @@ def output_folder(args: Args, env_id: str, tracks: str) -> Path:
     return out
 
 
+def _claim_folder(out: Path, args: Args, settings: Sequence[Setting]) -> None:
+    """Record the run's settings in ``out`` (a resumed run must have the same)."""
+    mine = {
+        "args": {k: v for k, v in dataclasses.asdict(args).items() if k not in SESSION_OPTIONS},
+        "env_kwargs": [s.env_kwargs for s in settings],
+    }
+    mine = json.loads(json.dumps(mine, default=str))
+    path = out / SETTINGS_FILE
+    if args.resume and path.is_file():
+        before = json.loads(path.read_text())
+        if before != mine:
+            changed = sorted(
+                k
+                for k in {*before["args"], *mine["args"]}
+                if before["args"].get(k) != mine["args"].get(k)
+            ) or ["env_kwargs"]
+            raise ValueError(
+                f"resume: {str(out)!r} holds a run with other settings ({', '.join(changed)} "
+                "differ); its episodes.jsonl keeps one setting: use another --out"
+            )
+    atomic_write_json(path, mine)
+
+
 def _results_in(folder: Path) -> list[Path]:
     if not folder.is_dir():
         return []
-    names = (RECORDS_FILE, "results.json", "ablation.json")
+    names = (RECORDS_FILE, SETTINGS_FILE, "results.json", "ablation.json")
     return sorted(
         p for p in folder.iterdir() if p.is_file() and (p.name in names or p.suffix == ".png")
     )
@@ -304,6 +331,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             if line:
                 log.info("%s", line)
     out = output_folder(args, env_id, tracks_spec)
+    _claim_folder(out, args, settings)
     records_path = out / RECORDS_FILE
     first = settings[0].env_kwargs
     episodes = args.episodes or default_episodes(tracks_spec, first)

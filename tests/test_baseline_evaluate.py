@@ -11,7 +11,7 @@ import pytest
 from baselines import evaluate, report, rollout, saved_model
 from robotino_gym.envs.config import DISTURBANCE_ITEMS, NONE, REALISTIC, EnvConfig
 from robotino_gym.field import example_tracks, thesis_tracks
-from robotino_gym.scripting import field_docs
+from robotino_gym.scripting import build_parser, field_docs
 
 THESIS = {"plant": "first_order", "disturbances": "none", "dt": 0.02, "k_p": 8.0}
 JSON_TRACK_KEYS = {
@@ -128,8 +128,9 @@ def test_resume_skips_finished_episodes(tmp_path):
     assert [t["episodes"] for t in result["tracks"]] == [1, 1, 1]
     evaluate.main([*args, "--resume"])  # nothing left to do
     assert len(path.read_text().splitlines()) == 4  # 3 records + the torn line's remains
-    evaluate.main([*args, "--resume", "--plant", "kinematic"])  # other settings: run anew
-    assert len(rollout.read_records(path)) == 6
+    with pytest.raises(ValueError, match="other settings"):  # never two settings in one file
+        evaluate.main([*args, "--resume", "--plant", "kinematic"])
+    assert len(rollout.read_records(path)) == 3
 
 
 # --------------------------------------------------------------------------- statistics
@@ -290,3 +291,152 @@ def test_estimation_floor_separates_the_estimate_from_the_controller(capsys):
     assert "estimate error across the path" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         estimation_floor.main(["--episodes", "0"])
+
+
+# ------------------------------------------------------------- trained models as they are
+@pytest.fixture
+def residual_run(tmp_path):
+    """A train.train-like run folder with a residual PPO model in final/ (no best/)."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+
+    from baselines.saved_model import save_model
+
+    trained = {"action": "residual", "tasks": "llsf", "clean_fraction": 0.5}
+    env = gym.make("robotino_gym/SplineTracking-v1", action="residual")
+    model = sb3.PPO("MlpPolicy", env, n_steps=64, policy_kwargs={"net_arch": [8]}, seed=0)
+    run = tmp_path / "SplineTracking-v1__ppo__0__1"
+    save_model(model, run / "final" / "model.zip", trained)
+    return run
+
+
+def test_a_trained_model_evaluates_with_its_recorded_settings(residual_run, tmp_path, caplog):
+    caplog.set_level("INFO")
+    out = tmp_path / "out"
+    argv = ["--policy", str(residual_run), "--tracks", "examples", "--episodes", "1"]
+    result = evaluate.main([*argv, "--out", str(out), "--no-plots", "--no-progress"])
+    # before: refused with "was trained with action='residual' (env: 'twist')"
+    assert result["policy"] == "SplineTracking-v1__ppo__0__1/final"
+    assert result["env_kwargs"]["action"] == "residual"
+    assert "clean_fraction" not in result["env_kwargs"]  # training-only
+    assert result["env_kwargs"]["tasks"] == "examples"
+    assert result["disturbances"] == "none" and result["plant"] == "first_order"
+    assert "evaluating final/model.zip (no best/ model)" in caplog.text
+    # an evaluation-only setting is applied and said
+    caplog.clear()
+    result = evaluate.main(
+        [*argv, "--disturbances", "realistic", "--env-kwargs", '{"plant": "kinematic"}',
+         "--out", str(tmp_path / "out2"), "--no-plots", "--no-progress"]
+    )  # fmt: skip
+    assert result["env_kwargs"]["disturbances"] == "realistic"
+    assert result["env_kwargs"]["plant"] == "kinematic"
+    assert 'changed for this evaluation: {"plant": "kinematic", "disturbances": "realistic"}' in (
+        caplog.text
+    )
+    # a contradicting action setting is refused, with the fix
+    with pytest.raises(ValueError, match=r"action='residual' \(env: 'twist'\).*--env-kwargs"):
+        evaluate.main(
+            [*argv, "--env-kwargs", '{"action": "twist"}', "--out", str(tmp_path / "o3"),
+             "--no-plots", "--no-progress"]
+        )  # fmt: skip
+
+
+def test_a_run_folder_picks_best_then_final(residual_run):
+    from baselines.saved_model import resolve_model
+
+    final = resolve_model(residual_run)
+    assert final.path == residual_run / "final" / "model.zip"
+    assert final.label == "SplineTracking-v1__ppo__0__1/final" and "final/" in (final.note or "")
+    (residual_run / "best").mkdir()
+    for name in ("model.zip", "env_kwargs.json"):
+        (residual_run / "best" / name).write_bytes((residual_run / "final" / name).read_bytes())
+    best = resolve_model(residual_run)
+    assert best.path == residual_run / "best" / "model.zip"
+    assert best.label == "SplineTracking-v1__ppo__0__1/best"
+    assert "best on the held-out tracks; final/ is there too" in (best.note or "")
+    assert resolve_model(residual_run / "final" / "model.zip").label.endswith("__1/final")
+    with pytest.raises(ValueError, match=r"holds no model\.zip"):
+        resolve_model(residual_run.parent)
+
+
+# --------------------------------------------------------------------------- command line
+def test_abbreviated_options_are_refused(capsys):
+    for argv in (["--track", "thesis"], ["--disturbance", "realistic"], ["--episode", "2"]):
+        with pytest.raises(SystemExit):
+            evaluate.parse_args(argv)
+        assert "unrecognized arguments" in capsys.readouterr().err
+
+
+def test_help_names_each_default_once():
+    text = build_parser(evaluate.Args, "x").format_help()
+    assert "(default: None)" not in text and "(default: False)" not in text
+    for line in text.split("\n  --")[1:]:
+        assert line.lower().count("default") <= 1, line
+
+
+def test_out_folders_never_mix_two_settings(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    argv = ["--tracks", "examples", "--episodes", "1", "--no-plots", "--no-progress"]
+    first = evaluate.main(argv)
+    second = evaluate.main([*argv, "--plant", "kinematic"])
+    folders = sorted((tmp_path / "results").iterdir())
+    assert len(folders) == 2 and all(
+        f.name.startswith("SplineTracking-v1__examples__") for f in folders
+    )
+    for folder, result in zip(folders, (first, second), strict=True):
+        records = rollout.read_records(folder / evaluate.RECORDS_FILE)
+        assert {r["key"] for r in records} == {records[0]["key"]}
+        assert json.loads((folder / "results.json").read_text())["plant"] == result["plant"]
+    out = ["--out", str(folders[0])]
+    with pytest.raises(ValueError, match=r"already holds results.*--resume.*--force"):
+        evaluate.main([*argv, *out, "--plant", "motor"])
+    evaluate.main([*argv, *out, "--resume"])  # the same setting: nothing left to run
+    evaluate.main([*argv, *out, "--force", "--plant", "kinematic"])
+    records = rollout.read_records(folders[0] / evaluate.RECORDS_FILE)
+    assert {r["key"] for r in records} == {second_key(folders[1])}
+
+
+def second_key(folder):
+    return rollout.read_records(folder / evaluate.RECORDS_FILE)[0]["key"]
+
+
+def test_progress_is_one_line_per_track_off_a_terminal(capsys):
+    records = rollout.run_episodes(
+        "baseline", "SplineTracking-v1", {"tasks": "examples"}, ["lane_change", "around_m9"], 2,
+        seed=0, progress=True,
+    )  # fmt: skip
+    err = capsys.readouterr().err  # pytest's stderr is not a terminal
+    assert "\r" not in err
+    lines = [x for x in err.splitlines() if "tracks]" in x]
+    assert len(lines) == 2 and lines[0].startswith("[1/2 tracks]") and "lane_change" in lines[0]
+    assert "around_m9" in lines[1] and len(records) == 4
+
+
+def test_comparison_picture_labels_axes_with_units(tmp_path):
+    pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+
+    tracks = [{"name": "t", "mse_path_mm2": 1.0, "max_path_error_mm": 2.0, "goal_error_mm": 0.1,
+               "transport_time_s": 9.0, "rms_path_error_mm": 1.0}]  # fmt: skip
+    summaries = {"a": {"tracks": tracks}, "b": {"tracks": tracks}}
+    seen = {}
+    original = plt.Figure.savefig
+
+    def keep(fig, *args, **kwargs):
+        seen["axes"] = [(ax.get_title(), ax.get_ylabel()) for ax in fig.axes]
+        return original(fig, *args, **kwargs)
+
+    plt.Figure.savefig = keep
+    try:
+        report.plot_comparison(summaries, tmp_path / "pf.png", env="PathFollowing-v1")
+        pf = seen["axes"]
+        report.plot_comparison(summaries, tmp_path / "st.png", env="robotino_gym/SplineTracking-v1")
+        st = seen["axes"]
+    finally:
+        plt.Figure.savefig = original
+    assert pf[0] == ("transport time", "transport time [s]")
+    assert ("max path deviation", "max path deviation [mm]") in pf
+    assert st[0] == ("mean squared path deviation", "mean squared path deviation [mm^2]")
+    assert all("_" not in title and "[" in ylabel for title, ylabel in pf + st)
+    with pytest.raises(ValueError, match="env must name one of"):
+        report.comparison_metrics("CartPole-v1")

@@ -88,9 +88,10 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         text = action.help or ""
         default = action.default
         if (
-            default in (None, False, argparse.SUPPRESS)
-            or default == []
-            or default == {}
+            default is None
+            or default is False
+            or default is argparse.SUPPRESS
+            or (isinstance(default, (list, dict)) and not default)
             or "default" in text.lower()
             or not action.option_strings
         ):

@@ -388,3 +388,38 @@ def test_resume_needs_a_checkpoint(files: dict[str, Path], tmp_path: Path) -> No
     cfg.save(run)
     with pytest.raises(ValueError, match="no complete checkpoint"):
         tt.train(tt.Args(resume=str(run)))
+
+
+def test_help_says_each_default_once_and_refuses_abbreviations(capsys) -> None:
+    text = " ".join(build_parser(tt.Args, "python -m train.train").format_help().split())
+    # before: "(default: the config's n_timesteps). (default: None)"
+    assert "(default: None)" not in text and "n_timesteps); training stops" in text
+    assert "(default: ppo)" in text and "(default: 0)" in text
+    for argv in (["--timestep", "100"], ["--env-kwarg", "{}"], ["--algo", "ppo", "--se", "1"]):
+        with pytest.raises(SystemExit):
+            tt.parse_args(argv)
+        assert "unrecognized arguments" in capsys.readouterr().err
+
+
+def test_the_budget_rounds_up_to_whole_rollouts() -> None:
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.env_util import make_vec_env
+
+    venv = make_vec_env("robotino_gym/SplineTracking-v1", n_envs=2, seed=0)
+    ppo = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, policy_kwargs={"net_arch": [8]})
+    assert tt.rollout_steps(ppo) == 128
+    assert tt.rounded_budget(ppo, 100) == 128 and tt.rounded_budget(ppo, 256) == 256
+    assert tt.rounded_budget(ppo, 257) == 384
+    sac = SAC("MlpPolicy", venv, buffer_size=100, policy_kwargs={"net_arch": [8]})
+    assert tt.rounded_budget(sac, 101) == 102 and tt.rounded_budget(sac, 100) == 100
+
+
+def test_train_says_when_the_budget_is_rounded_up(
+    files: dict[str, Path], tmp_path: Path, capsys
+) -> None:
+    args = _args(files, "ppo", tmp_path, timesteps=600, eval_freq=0, checkpoint_freq=0)
+    run = tt.train(args)  # rollouts of n_steps 250 x 2 envs
+    out = capsys.readouterr().out
+    assert "timesteps: 600 is not a whole number of rollouts (500 steps" in out
+    assert "training runs to 1000" in out
+    assert json.loads((run / "train_stats.json").read_text())["timesteps"] == 1000

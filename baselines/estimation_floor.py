@@ -21,7 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from baselines.policy import CascadePolicy
+from baselines.policy import CascadePolicy, robotino_base
 from baselines.rollout import run_episodes, track_source
 from robotino_gym.envs.config import PLANTS
 
@@ -40,7 +40,7 @@ def lateral_estimate_error(tracks: str, plant: str, episodes: int) -> float:
     ``episodes`` baseline episodes (seeds 0, 1, ...) on every track of ``tracks``."""
     tasks, names = track_source(tracks)
     env = gym.make(ENV_ID, tasks=tasks, plant=plant, disturbances="realistic")
-    policy, core = CascadePolicy.for_env(env), env.unwrapped.core
+    policy, core = CascadePolicy.for_env(env), robotino_base(env).core
     squares = []
     for name, seed in itertools.product(names, range(episodes)):
         obs, _ = env.reset(seed=seed, options=None if name is None else {"track": name})

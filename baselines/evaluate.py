@@ -344,7 +344,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "git_commit": git_info()["commit"],
         "args": dataclasses.asdict(args),
     }
-    run = dict(
+    run: dict[str, Any] = dict(
         env_id=env_id,
         tracks=names,
         episodes=episodes,
@@ -384,7 +384,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             print(report.format_summary(summaries[label], _title(summaries[label])))
             print()
             if tracks_spec == "thesis":
-                print(report.format_thesis_tables(records, names))
+                print(report.format_thesis_tables(records, [str(n) for n in names]))
                 print()
         result = (
             summaries[labels[0]] if len(labels) == 1 else {"policies": list(summaries.values())}

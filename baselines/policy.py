@@ -240,7 +240,7 @@ class CascadePolicy:
         """
         base = robotino_base(env)
         cfg = base.config
-        core = getattr(base, "core", None)
+        core: Any = getattr(base, "core", None)
         scales = base.scales if hasattr(base, "scales") else core.scales
         params = base.params if hasattr(base, "params") else core.params
         act = getattr(base, "single_action_space", base.action_space)
@@ -316,7 +316,7 @@ class CascadePolicy:
         episode_start: ArrayLike | None,
         batch: tuple[int, ...],
     ) -> tuple[NDArray[np.float64], Any]:
-        supply = float(self.params.supply_voltage)
+        supply = float(np.asarray(self.params.supply_voltage))
         _, _, measured = observation_parts(obs, self.scales)
         if self.gains.inner == "firmware":
             q = wheel_speeds(measured, self.params)

@@ -59,6 +59,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from numpy.typing import NDArray
 
 from baselines.policy import THESIS_K_P, CascadePolicy
 from baselines.rollout import append_record, read_records
@@ -247,15 +248,17 @@ def env_kwargs_of(params: Mapping[str, Any], args: Args) -> dict[str, Any]:
 def bound_settings(args: Args) -> dict[str, float]:
     """Limits of the time-optimal bound (see the module docstring)."""
     params = RobotinoParams()
-    a_max = params.mu * params.g if args.bound_a_max is None else args.bound_a_max
+    mu_g = float(np.asarray(params.mu)) * float(np.asarray(params.g))
     return {
-        "a_max": float(a_max),
-        "wheel_speed_max": float(params.max_wheel_speed),
-        "wheel_distance": float(params.wheel_distance),
+        "a_max": mu_g if args.bound_a_max is None else float(args.bound_a_max),
+        "wheel_speed_max": float(np.asarray(params.max_wheel_speed)),
+        "wheel_distance": float(np.asarray(params.wheel_distance)),
     }
 
 
-def _draw_task(env: Any, seed: int, track: str | None, limits: Mapping[str, float]) -> Task:
+def _draw_task(
+    env: Any, seed: int, track: str | None, limits: Mapping[str, float]
+) -> tuple[Task, NDArray[np.float64]]:
     env.reset(seed=int(seed), options=None if track is None else {"track": track})
     episode = env.unwrapped.episode
     bound = time_optimal_profile(
@@ -335,7 +338,7 @@ def drive(
     for begin in range(0, len(tasks), batch_size):
         chunk = tasks[begin : begin + batch_size]
         n = len(chunk)
-        env = gym.make_vec(
+        env: Any = gym.make_vec(  # robotino_gym's batch env: reset takes a seed per robot
             ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", task_pool=0, **kwargs
         )
         try:

@@ -14,18 +14,27 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from baselines.policy import CascadePolicy, robotino_base
 from baselines.rollout import run_episodes
 from baselines.saved_model import NormalizedPolicy, save_model
 from robotino_gym.io import atomic_path
 from robotino_gym.scripting import write_json
-from train.run_folder import BEST_MODEL, BEST_SCORE, EVAL_LOG, save_checkpoint
+from train.run_folder import (
+    BASELINE_FILE,
+    BEST_MODEL,
+    BEST_SCORE,
+    EVAL_LOG,
+    RunConfig,
+    save_checkpoint,
+)
 
 #: Metrics of the evaluation log line and of TensorBoard's ``eval/`` section.
 EVAL_METRICS = ("rms_path_error_mm", "max_path_error_mm", "transport_time_s", "success")
@@ -44,6 +53,9 @@ class StepAligned:
     """Mixin for callbacks acting every ``k`` calls: count calls from the model's timestep, so a
     resumed session checkpoints and evaluates at the same steps as an uninterrupted one."""
 
+    model: BaseAlgorithm
+    n_calls: int
+
     def _on_training_start(self) -> None:
         self.n_calls = self.model.num_timesteps // self.model.n_envs
 
@@ -60,7 +72,7 @@ class AtomicCheckpointCallback(StepAligned, CheckpointCallback):
 def track_names(env_id: str, env_kwargs: Mapping[str, Any]) -> list[str | None]:
     """The tracks of ``env_kwargs["tasks"]`` (``[None]``: random planned LLSF tasks)."""
     env = gym.make(env_id, **env_kwargs)
-    names = list(env.unwrapped.tasks.track_names)
+    names = list(robotino_base(env).tasks.track_names)
     env.close()
     return names or [None]
 
@@ -71,13 +83,13 @@ def score_records(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     The selection score (higher is better) is the mean episode return when the records carry
     it (``reward``); otherwise ``1000 * success_rate - mean RMS path error [mm]``.
     """
-    rewards = [r.get("reward") for r in records]
-    has_reward = all(x is not None for x in rewards)
+    has_reward = all(r.get("reward") is not None for r in records)
+    rewards = [float(r["reward"]) for r in records] if has_reward else []
     score: dict[str, Any] = {
         "episodes": len(records),
         "mean_reward": float(np.mean(rewards)) if has_reward else None,
         **{k: float(np.mean([float(r[k]) for r in records])) for k in EVAL_METRICS},
-        "rewards": [float(x) for x in rewards] if has_reward else [],
+        "rewards": rewards,
         "lengths": [int(r["steps"]) for r in records],
     }
     score["selection_score"] = (
@@ -167,9 +179,10 @@ class BaselineEvalCallback(StepAligned, EvalCallback):
         train_norm = self.model.get_vec_normalize_env()
         policy: Any = self.model
         if train_norm is not None:  # freeze the current statistics into the eval wrapper
+            eval_norm = cast(VecNormalize, self.eval_env)
             if train_norm.norm_obs:  # without it, VecNormalize keeps no observation statistics
-                self.eval_env.obs_rms = copy.deepcopy(train_norm.obs_rms)
-            self.eval_env.ret_rms = copy.deepcopy(train_norm.ret_rms)
+                eval_norm.obs_rms = copy.deepcopy(train_norm.obs_rms)
+            eval_norm.ret_rms = copy.deepcopy(train_norm.ret_rms)
             policy = NormalizedPolicy(self.model, self.eval_env)
         agent = self.score(policy)
         self.last_mean_reward = agent["selection_score"]
@@ -184,7 +197,7 @@ class BaselineEvalCallback(StepAligned, EvalCallback):
         self.evaluations_timesteps.append(self.num_timesteps)
         self.evaluations_results.append(agent["rewards"])
         self.evaluations_length.append(agent["lengths"])
-        with atomic_path(Path(self.log_path + ".npz")) as tmp:
+        with atomic_path(Path(f"{self.log_path}.npz")) as tmp:
             np.savez(
                 tmp,
                 timesteps=self.evaluations_timesteps,
@@ -232,3 +245,16 @@ class EpisodeMetricsCallback(BaseCallback):
             for key, total in self._sums.items():
                 self.logger.record(f"train_episode/{key}", total / self._count)
             self._sums, self._count = {}, 0
+
+
+def baseline_score(cfg: RunConfig, run_dir: Path, episodes: int, seed: int) -> dict[str, Any]:
+    """The baseline's score on the evaluation episodes (computed once, kept in the run)."""
+    path = run_dir / BASELINE_FILE
+    if path.is_file():
+        return json.loads(path.read_text())
+    env = gym.make(cfg.env_id, **cfg.eval_env_kwargs)
+    policy = CascadePolicy.for_env(env)
+    env.close()
+    score = evaluate(policy, cfg.env_id, cfg.eval_env_kwargs, episodes, seed)
+    write_json(path, score)
+    return score

@@ -491,7 +491,7 @@ def make_claim(
     sample = [r for r in records if r["track"] == first and r["episode"] < sample_episodes]
     full = measure(records, metrics)
     part = measure(sample, metrics)
-    entry = {
+    entry: dict[str, Any] = {
         "id": claim,
         "command": command,
         "metrics": {k: bound(k, v, min_success, tol) for k, v in full.items()},

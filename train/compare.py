@@ -565,7 +565,8 @@ def compare(args: Args) -> dict[str, Any]:
     episodes_file = out / "episodes.jsonl"
     episodes_file.write_text("")
     conditions = []
-    for disturbances in args.disturbances or [None]:
+    settings: list[str | None] = [*args.disturbances] if args.disturbances else [None]
+    for disturbances in settings:
         baselines, agents = group_runs(args.runs, disturbances, args.model, args.env_kwargs)
         followers = follower_policies(args.followers, baselines)
         by_env: dict[str, list[Policy]] = {}
@@ -577,7 +578,7 @@ def compare(args: Args) -> dict[str, Any]:
             )
             cond_name = f"{short_env_id(env_id)}__{setting}"
             records: dict[str, list[dict[str, Any]]] = {}
-            entries = []
+            entries: list[dict[str, Any]] = []
             for p in policies:
                 rs = run_policy(
                     p, args.tracks, args.episodes, args.seeds, args.model, args.plots, args.progress
@@ -604,7 +605,11 @@ def compare(args: Args) -> dict[str, Any]:
                     base_entry = next(e for e in entries if e["label"] == base.label)
                     entry["baseline"] = base.label
                     entry["vs_baseline"] = versus(entry["stats"], base_entry["stats"])
-            cond = {"env_id": env_id, "disturbances": setting, "policies": entries}
+            cond: dict[str, Any] = {
+                "env_id": env_id,
+                "disturbances": setting,
+                "policies": entries,
+            }
             conditions.append(cond)
             if args.plots:
                 cond["plots"] = [str(plot_bars(cond, out / f"bars_{cond_name}.png"))]

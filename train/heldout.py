@@ -39,6 +39,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from baselines.policy import robotino_base
 from robotino_gym.envs.vector import DEFAULT_TASK_POOL, POOL_THRESHOLD
 from robotino_gym.field import (
     LLSFField,
@@ -175,7 +176,8 @@ def run_pool(run: str | Path) -> RunPool:
     env = make_vec(cfg.env_id, cfg.env_kwargs, cfg.n_envs, cfg.seed, "native", task_pool=pool)
     try:
         env.reset()
-        episodes = env.unwrapped.env.core.tables.episodes[:pool]
+        native: Any = env.unwrapped  # the SB3 adapter of robotino_gym's batch env
+        episodes = native.env.core.tables.episodes[:pool]
         paths = tuple(np.array(ep.path.waypoints, dtype=float) for ep in episodes)
     finally:
         env.close()
@@ -286,7 +288,7 @@ def draw_heldout(
             s = int(seed) + drawn
             drawn += 1
             env.reset(seed=s)
-            episode = env.unwrapped.episode
+            episode = robotino_base(env).episode
             waypoints = episode.path.waypoints
             if waypoints in pooled:
                 skipped["pooled"] += 1
@@ -299,7 +301,8 @@ def draw_heldout(
                 continue
             start, goal = episode.name.split("->")
             name = f"{start}_to_{goal}_seed{s}"
-            track = Track(name, round_waypoints(waypoints), episode.v_max, episode.a_max)
+            rounded = tuple((float(x), float(y)) for x, y in round_waypoints(waypoints))
+            track = Track(name, rounded, episode.v_max, episode.a_max)
             if not keeps_clearance(track, default, clearance):
                 skipped["clearance"] += 1
                 continue

@@ -1,7 +1,34 @@
 """A training run's folder: its configuration, its files, and its checkpoints.
 
-The folder ``{run_dir}/{env}__{algo}__{seed}__{time}`` (see :mod:`train.train` for the list of
-its files) is written here: :class:`RunConfig` (``config.yml``), :func:`new_run_folder`,
+The run folder ``{run_dir}/{env}__{algo}__{seed}__{time}`` holds:
+
+================================  ================================================================
+``config.yml``                    resolved configuration (arguments, env and eval settings,
+                                  hyperparameters in the zoo's syntax); read by ``--resume`` and
+                                  ``train.compare``
+``meta.json``                     git commit and dirty flag, package versions, command line, what
+                                  the disturbance settings resolved to
+``baseline_eval.json``            the baseline's score on the evaluation episodes
+``evaluations.jsonl``, ``.npz``   one line per evaluation, agent and baseline side by side, with
+                                  the steps and the training wall time (``time_s``, evaluations
+                                  included) at which it ran
+``best/model.zip``                best model on the held-out tracks, with its observation
+``best/vecnormalize.pkl``         statistics and env settings (:mod:`baselines.saved_model`;
+``best/env_kwargs.json``          ``python -m baselines.evaluate --policy RUN_FOLDER`` reads
+``best/score.json``               them) and its evaluation
+``final/``                        the same for the model at the end of training
+``checkpoints/``                  ``rl_model_{steps}_steps.zip`` with ``rl_model_vecnormalize_*``
+                                  and (off-policy) ``rl_model_replay_buffer_*`` (SB3's names)
+``tb/``, ``monitor/``             TensorBoard logs, per-worker episode CSVs
+``train_stats.json``              steps, wall time and throughput of the last session
+================================  ================================================================
+
+Every file is written whole (to a temporary name, then renamed), so an interruption leaves only
+complete files behind; Ctrl-C writes a checkpoint before exiting. After a crash, ``--resume``
+continues from the last checkpoint and drops the evaluations logged after it (their training is
+lost); a best model saved in that lost stretch stays, with its ``score.json``, unless beaten.
+
+The folder is written here: :class:`RunConfig` (``config.yml``), :func:`new_run_folder`,
 :func:`save_checkpoint` and :func:`latest_checkpoint` (SB3's ``CheckpointCallback`` names, each
 file written whole), :func:`resume_history` (the evaluation log of a resumed run). The model
 files of ``best/`` and ``final/`` follow :mod:`baselines.saved_model`.

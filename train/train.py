@@ -11,37 +11,16 @@ tasks (``tasks="llsf"``); evaluation, for the best model and the log line, on he
 (``--eval-tasks``, default ``"validation"``: planned tasks from a fixed seed, none of them a
 comparison track) with fixed seeds, the classical baseline scored once on the very same episodes.
 
-The run folder ``{run_dir}/{env}__{algo}__{seed}__{time}`` holds:
-
-================================  ================================================================
-``config.yml``                    resolved configuration (arguments, env and eval settings,
-                                  hyperparameters in the zoo's syntax); read by ``--resume`` and
-                                  ``train.compare``
-``meta.json``                     git commit and dirty flag, package versions, command line, what
-                                  the disturbance settings resolved to
-``baseline_eval.json``            the baseline's score on the evaluation episodes
-``evaluations.jsonl``, ``.npz``   one line per evaluation, agent and baseline side by side, with
-                                  the steps and the training wall time (``time_s``, evaluations
-                                  included) at which it ran
-``best/model.zip``                best model on the held-out tracks, with its observation
-``best/vecnormalize.pkl``         statistics (``python -m baselines.evaluate --policy`` reads both)
-``best/score.json``               and its evaluation
-``final/``                        the same for the model at the end of training
-``checkpoints/``                  ``rl_model_{steps}_steps.zip`` with ``rl_model_vecnormalize_*``
-                                  and (off-policy) ``rl_model_replay_buffer_*`` (SB3's names)
-``tb/``, ``monitor/``             TensorBoard logs, per-worker episode CSVs
-``train_stats.json``              steps, wall time and throughput of the last session
-================================  ================================================================
-
-Every file is written whole (to a temporary name, then renamed), so an interruption leaves only
-complete files behind; Ctrl-C writes a checkpoint before exiting. After a crash, ``--resume``
-continues from the last checkpoint and drops the evaluations logged after it (their training is
-lost); a best model saved in that lost stretch stays, with its ``score.json``, unless beaten.
+The run folder ``{run_dir}/{env}__{algo}__{seed}__{time}`` holds the resolved configuration, the
+git commit and package versions, the evaluation log beside the baseline, the best and the final
+model (``python -m baselines.evaluate --policy RUN_FOLDER`` evaluates the best one), checkpoints
+and TensorBoard logs: :mod:`train.run_folder` lists its files. Every file is written whole, so an
+interruption leaves only complete files behind; Ctrl-C writes a checkpoint before exiting, and
+``--resume`` continues from the last checkpoint.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
@@ -55,22 +34,22 @@ import numpy as np
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from baselines.policy import CascadePolicy
 from baselines.saved_model import save_model
 from robotino_gym.scripting import build_parser, parse_dataclass, run_metadata, write_json
 from train.callbacks import (
     AtomicCheckpointCallback,
     BaselineEvalCallback,
     EpisodeMetricsCallback,
+    baseline_score,
     describe,
     echo,
     evaluate,
 )
 from train.run_folder import (
-    BASELINE_FILE,
     CHECKPOINT_DIR,
     CHECKPOINT_PREFIX,
     FINAL_MODEL,
@@ -84,7 +63,7 @@ from train.run_folder import (
     resume_history,
     save_checkpoint,
 )
-from train.vec_env import make_env, make_vec
+from train.vec_env import make_vec
 from train.zoo import ALGOS, algo_kwargs
 
 __all__ = ["Args", "RunConfig", "latest_checkpoint", "main", "parse_args", "train"]
@@ -187,26 +166,19 @@ def rounded_budget(model: BaseAlgorithm, total: int) -> int:
     return done + math.ceil((total - done) / step) * step
 
 
-def baseline_score(cfg: RunConfig, run_dir: Path, episodes: int, seed: int) -> dict[str, Any]:
-    """The baseline's score on the evaluation episodes (computed once, kept in the run)."""
-    path = run_dir / BASELINE_FILE
-    if path.is_file():
-        return json.loads(path.read_text())
-    env = make_env(cfg.env_id, **cfg.eval_env_kwargs)
-    policy = CascadePolicy.for_env(env)
-    env.close()
-    score = evaluate(policy, cfg.env_id, cfg.eval_env_kwargs, episodes, seed)
-    write_json(path, score)
-    return score
+def _n_actions(env: VecEnv) -> int:
+    shape = env.action_space.shape
+    if shape is None:
+        raise ValueError(f"env must have a Box action space, got {env.action_space}")
+    return int(np.prod(shape))
 
 
 def _build_model(
     cfg: RunConfig, env: VecEnv, run_dir: Path, args: Args, checkpoint: Checkpoint | None
 ) -> BaseAlgorithm:
     algo = ALGOS[cfg.algo]
-    n_actions = int(np.prod(env.action_space.shape))
-    policy, kwargs, _ = algo_kwargs(cfg.hyperparams, n_actions)
-    common = {
+    policy, kwargs, _ = algo_kwargs(cfg.hyperparams, _n_actions(env))
+    common: dict[str, Any] = {
         "tensorboard_log": str(run_dir / "tb"),
         "verbose": args.verbose,
         "device": args.device,
@@ -214,7 +186,7 @@ def _build_model(
     if checkpoint is None:
         return algo(policy, env, seed=cfg.seed, **common, **kwargs)
     model = algo.load(checkpoint.model, env=env, **common)
-    if checkpoint.replay_buffer is not None:
+    if isinstance(model, OffPolicyAlgorithm) and checkpoint.replay_buffer is not None:
         model.load_replay_buffer(checkpoint.replay_buffer)
     return model
 
@@ -270,7 +242,7 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
         append_monitor=checkpoint is not None,
         task_pool=args.task_pool,
     )
-    _, _, normalize = algo_kwargs(cfg.hyperparams, int(np.prod(env.action_space.shape)))
+    _, _, normalize = algo_kwargs(cfg.hyperparams, _n_actions(env))
     if normalize is not None:
         if checkpoint is not None:
             env = VecNormalize.load(str(checkpoint.vecnormalize), env)

@@ -65,7 +65,13 @@ def parse_python_literal(text: str, name: str) -> Any:
             items = [value(e) for e in node.elts]
             return items if isinstance(node, ast.List) else tuple(items)
         if isinstance(node, ast.Dict):
-            return {value(k): value(v) for k, v in zip(node.keys, node.values, strict=True)}
+            if any(k is None for k in node.keys):  # {**other}
+                raise ValueError(f"{name}: unsupported dict unpacking in {text!r}")
+            return {
+                value(k): value(v)
+                for k, v in zip(node.keys, node.values, strict=True)
+                if k is not None
+            }
         if (
             isinstance(node, ast.Call)
             and isinstance(node.func, ast.Name)

@@ -62,6 +62,7 @@ from robotino_gym.scripting import (
     build_parser,
     canonical_env_id,
     git_info,
+    new_folder,
     parse_dataclass,
     short_env_id,
 )
@@ -220,14 +221,7 @@ def output_folder(args: Args, env_id: str, tracks: str) -> Path:
     ``--force``, which clears it), or a new ``results/{env}__{tracks}__{time}``."""
     if args.out is None:
         name = tracks if tracks in TRACK_SOURCES else Path(tracks).stem
-        stamp = int(time.time())
-        while True:
-            out = Path(RESULTS_DIR) / f"{short_env_id(env_id)}__{name}__{stamp}"
-            try:
-                out.mkdir(parents=True)
-                return out
-            except FileExistsError:
-                stamp += 1
+        return new_folder(RESULTS_DIR, f"{short_env_id(env_id)}__{name}")
     out = Path(args.out)
     held = _results_in(out)
     if held and args.force:

@@ -7,6 +7,7 @@ One implementation each of what every script needs around its own work:
 * :func:`git_info`, :func:`package_versions`, :func:`run_metadata`: what a result was made with;
 * :func:`canonical_env_id`, :func:`short_env_id`: the registered env ids and their short names;
 * :func:`pyplot`: matplotlib on a non-interactive backend;
+* :func:`new_folder`: a run's own ``{name}__{time}`` folder;
 * :func:`write_json`: an atomic JSON file (NumPy values as their Python equivalents).
 
 The library itself does not use this module.
@@ -23,6 +24,7 @@ import os
 import platform
 import subprocess
 import sys
+import time
 import types
 from collections.abc import Sequence
 from importlib import metadata
@@ -203,6 +205,19 @@ def short_env_id(env_id: str) -> str:
 
 
 # ---------------------------------------------------------------------------- files, pictures
+def new_folder(parent: str | os.PathLike[str], name: str) -> Path:
+    """Create and return ``parent/{name}__{time}`` (Unix seconds; the next free second if that
+    folder exists): a folder of its own for each run of a script."""
+    stamp = int(time.time())
+    while True:
+        folder = Path(parent) / f"{name}__{stamp}"
+        try:
+            folder.mkdir(parents=True)
+            return folder
+        except FileExistsError:
+            stamp += 1
+
+
 def jsonable(value: Any) -> Any:
     """``json.dumps`` fallback: NumPy scalars and arrays as Python values, anything else as
     its ``str``."""

@@ -40,11 +40,10 @@ import dataclasses
 import json
 import os
 import re
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol, cast
 
 import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -53,11 +52,24 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from robotino_gym.envs import EnvConfig
 from robotino_gym.envs.config import TASK_SOURCES
 from robotino_gym.io import atomic_path, atomic_write_text
-from robotino_gym.scripting import canonical_env_id, short_env_id
+from robotino_gym.scripting import canonical_env_id, new_folder, short_env_id
 from train.zoo import ALGOS, CONFIG_DIR, load_hyperparams, normalize_kwargs
 
-if TYPE_CHECKING:
-    from train.train import Args
+
+class RunArgs(Protocol):
+    """What :meth:`RunConfig.from_args` reads of a run's arguments (``train.train.Args``, a
+    dataclass)."""
+
+    algo: str
+    env: str
+    env_kwargs: dict[str, Any]
+    timesteps: int | None
+    n_envs: int | None
+    seed: int
+    config: str | None
+    hyperparams: dict[str, Any]
+    eval_tasks: str
+
 
 # Files of a run folder (see train.train's docstring).
 CONFIG_FILE = "config.yml"
@@ -90,7 +102,7 @@ class RunConfig:
     args: dict[str, Any]
 
     @classmethod
-    def from_args(cls, args: Args) -> RunConfig:
+    def from_args(cls, args: RunArgs) -> RunConfig:
         env_id = canonical_env_id(args.env)
         config = args.config or CONFIG_DIR / f"{args.algo}.yml"
         raw = load_hyperparams(config, env_id) | dict(args.hyperparams)
@@ -116,7 +128,7 @@ class RunConfig:
             env_kwargs=env_kwargs,
             eval_env_kwargs=eval_env_kwargs,
             hyperparams=raw,
-            args=dataclasses.asdict(args) | {"config": str(config)},
+            args=dataclasses.asdict(cast(Any, args)) | {"config": str(config)},
         )
 
     @property
@@ -141,15 +153,9 @@ class RunConfig:
             return cls(**yaml.safe_load(f))
 
 
-def new_run_folder(cfg: RunConfig, parent: str | os.PathLike) -> Path:
-    stamp = int(time.time())
-    while True:
-        run = Path(parent) / f"{short_env_id(cfg.env_id)}__{cfg.algo}__{cfg.seed}__{stamp}"
-        try:
-            run.mkdir(parents=True)
-            return run
-        except FileExistsError:
-            stamp += 1
+def new_run_folder(cfg: RunConfig, parent: str | os.PathLike[str]) -> Path:
+    """``{parent}/{env}__{algo}__{seed}__{time}``, created."""
+    return new_folder(parent, f"{short_env_id(cfg.env_id)}__{cfg.algo}__{cfg.seed}")
 
 
 def resolved_disturbances(env_kwargs: Mapping[str, Any]) -> dict[str, Any]:

@@ -136,7 +136,7 @@ def _cell(value: Any, fmt: str) -> str:
 
 
 def format_summary(summary: Mapping[str, Any], title: str | None = None) -> str:
-    """One row per track of a :func:`baselines.evaluate.summarise` result (means; max of max)."""
+    """One row per track of a :func:`baselines.rollout.summarise` result (means; max of max)."""
     header = ["track", *(h for _, h, _ in SUMMARY_COLUMNS)]
     rows = [
         [t["name"], *(_cell(t.get(k), f) for k, _, f in SUMMARY_COLUMNS)] for t in summary["tracks"]

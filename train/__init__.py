@@ -4,4 +4,9 @@
   ``train/configs/{algo}.yml`` (rl-baselines3-zoo layout) into a self-contained run folder.
 * ``python -m train.compare``: score the classical baseline and trained runs on the same tracks,
   seeds and disturbances; JSON, Markdown and plots.
+* ``python -m train.card``, ``python -m train.heldout``: agent cards, held-out task files.
+
+Beside the scripts: :mod:`train.zoo` (the zoo's hyperparameter files), :mod:`train.run_folder`
+(the run folder, its configuration and checkpoints), :mod:`train.vec_env` (the training envs)
+and :mod:`train.callbacks` (checkpoints, evaluations, episode metrics).
 """

@@ -1,5 +1,6 @@
 """The time-optimal bound against closed forms, the a_lat_max setting, python -m baselines.tune."""
 
+import dataclasses
 import json
 import math
 
@@ -12,6 +13,7 @@ from baselines import tune
 from baselines.rollout import run_episodes
 from robotino_gym.envs.config import EnvConfig
 from robotino_gym.field.validation import packaged_paths
+from robotino_gym.scripting import field_docs
 from robotino_gym.trajectory import (
     CurvatureLimitedProfile,
     SinoidProfile,
@@ -217,7 +219,7 @@ def test_help_documents_every_option(capsys):
     with pytest.raises(SystemExit):
         tune.parse_args(["--help"])
     text = capsys.readouterr().out
-    for f in tune.dataclasses.fields(tune.Args):
+    for f in dataclasses.fields(tune.Args):
         assert "--" + f.name.replace("_", "-") in text
-    docs = tune.field_docs(tune.Args)
-    assert set(docs) == {f.name for f in tune.dataclasses.fields(tune.Args)}
+    docs = field_docs(tune.Args)
+    assert set(docs) == {f.name for f in dataclasses.fields(tune.Args)}

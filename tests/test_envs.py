@@ -212,13 +212,38 @@ def test_reset_options():
         ({"tasks": "nowhere.json"}, "tasks"),
         ({"disturbances": "harsh"}, "disturbances must be one of"),
         ({"reward_weights": {"speed": 1.0}}, "unknown terms"),
-        ({"colour": "red"}, "unknown config fields"),
+        ({"colour": "red"}, r"unknown config field 'colour'; the fields are \['plant', "),
         ({"latency_steps": -1}, "latency_steps"),
     ],
 )
 def test_bad_config_raises(kwargs, match):
     with pytest.raises(ValueError, match=match):
         SplineTrackingEnv(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"v_mx": 0.3}, "unknown config field 'v_mx' (did you mean 'v_max'?)"),
+        ({"disturbance": "realistic"}, "'disturbance' (did you mean 'disturbances'?)"),
+        (
+            {"plnt": "motor", "timestep": 0.01},
+            "fields 'plnt' (did you mean 'plant'?), 'timestep'; the fields are ['plant', ",
+        ),
+    ],
+)
+def test_a_misspelt_config_field_suggests_the_closest_name(kwargs, message):
+    for make in (
+        lambda: SplineTrackingEnv(**kwargs),
+        lambda: SplineTrackingEnv(config=EnvConfig(dt=0.01), **kwargs),
+        lambda: EnvConfig.from_kwargs(**kwargs),
+        lambda: EnvConfig().replace(**kwargs),
+    ):
+        with pytest.raises(ValueError) as err:
+            make()
+        assert message in str(err.value)
+        if "the fields are" not in message:  # a suggestion instead of all 38 names
+            assert "render_mode" not in str(err.value)
 
 
 def test_config_object_and_kwargs():

@@ -3,10 +3,13 @@
 import copy
 import json
 import math
+import re
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
+import robotino_gym  # noqa: F401  (registers the ids)
 from robotino_gym.field import (
     Field,
     LLSFField,
@@ -15,7 +18,9 @@ from robotino_gym.field import (
     example_tracks,
     load_tracks,
     save_tracks,
+    spline_points,
 )
+from robotino_gym.field.tracks import A_MAX_RANGE, V_MAX_RANGE
 
 VALID = {
     "tracks": [
@@ -105,10 +110,19 @@ BAD = [
         _set(("tracks", 0, "waypoints", 1), [1.0, 1.0]),
         r"tracks\[0\] \('a'\): waypoints\[1\] = \[1.0, 1.0\] repeats waypoints\[0\]",
     ),
-    (_set(("tracks", 1, "v_max"), 0.0), rf"{T1}: v_max must be a finite number > 0 m/s, got 0.0"),
-    (_set(("tracks", 1, "v_max"), "fast"), rf"{T1}: v_max must be a finite number > 0 m/s"),
-    (_set(("tracks", 1, "v_max"), math.nan), rf"{T1}: v_max must be a finite number > 0"),
-    (_set(("tracks", 1, "a_max"), -1), rf"{T1}: a_max must be a finite number > 0 m/s\^2, got -1"),
+    (
+        _set(("tracks", 1, "v_max"), 0.0),
+        rf"{T1}: v_max must be a finite number in \[0.001, 1.0\] m/s, got 0.0",
+    ),
+    (
+        _set(("tracks", 1, "v_max"), "fast"),
+        rf"{T1}: v_max must be a finite number in \[0.001, 1.0\] m/s",
+    ),
+    (_set(("tracks", 1, "v_max"), math.nan), rf"{T1}: v_max must be a finite number in"),
+    (
+        _set(("tracks", 1, "a_max"), -1),
+        rf"{T1}: a_max must be a finite number in \[0.001, 5.0\] m/s\^2, got -1",
+    ),
     (_set(("tracks",), []), r"'tracks' must be a non-empty list"),
     (_set(("tracks",), {"name": "a"}), r"'tracks' must be a non-empty list"),
     (_set(("tracks", 0), [1, 2]), r"tracks\[0\] must be an object, got list"),
@@ -159,7 +173,9 @@ def test_field_bounds_follow_the_field():
 def test_check_track_names_the_track_and_the_obstacle():
     # Straight through M5 (2.80, 2.80).
     through = Track("through_m5", ((2.0, 2.8), (3.6, 2.8)), 0.5, 0.35)
-    with pytest.raises(ValueError, match=r"track 'through_m5': .* from M5 .* robot needs >= 0.185"):
+    with pytest.raises(
+        ValueError, match=r"track 'through_m5': the robot enters M5 by .* radius 0.185"
+    ):
         check_track(through, LLSFField())
     hugging = Track("hugging", ((1.0, 0.1), (1.0, 0.15), (1.1, 0.1)), 0.5, 0.35)
     with pytest.raises(ValueError, match=r"track 'hugging'.*wall_bottom"):
@@ -168,8 +184,58 @@ def test_check_track_names_the_track_and_the_obstacle():
     # bend overshoots to 0.04 m from the left wall.
     overshoot = Track("overshoot", ((3.0, 4.7), (0.3, 4.7), (0.3, 4.5)), 0.5, 0.35)
     assert LLSFField().clearance(overshoot.points)[0].min() >= 0.3 - 1e-12
-    with pytest.raises(ValueError, match=r"track 'overshoot': .* 0\.040 m from wall_left"):
+    with pytest.raises(ValueError, match=r"track 'overshoot': .* passes 4\.0 cm from wall_left"):
         check_track(overshoot)
+
+
+def test_a_track_through_a_machine_names_the_file_the_waypoints_and_the_depth(tmp_path):
+    # The third piece (waypoints 2 to 3) runs along y = 2.8 through M5 (centre (2.80, 2.80)), so
+    # the robot's disk enters M5 by its radius plus the depth of the spline inside the machine.
+    wp = [[1.0, 1.0], [1.5, 1.5], [2.0, 2.5], [3.6, 2.8]]
+    path = tmp_path / "tracks.json"
+    path.write_text(json.dumps({"tracks": [{**VALID["tracks"][0], "waypoints": wp}]}))
+    field = LLSFField()
+    samples = spline_points(wp)
+    depth = -field.clearance(samples)[0].min()  # the spline's deepest point inside M5
+    assert depth > 0
+    expected = 100 * (0.185 + depth)
+    with pytest.raises(ValueError) as err:
+        gym.make("robotino_gym/SplineTracking-v1", tasks=str(path))
+    message = str(err.value)
+    assert message.startswith(
+        f"track 'a': the robot enters M5 by {expected:.1f} cm between waypoints 2 and 3 of "
+        f"tracks[0] in {path} (its spline passes {100 * depth:.1f} cm inside M5"
+    )
+    # A list of tracks is named by its index.
+    with pytest.raises(ValueError, match=r"between waypoints 2 and 3 of tasks\[1\] \("):
+        gym.make(
+            "robotino_gym/SplineTracking-v1",
+            tasks=[VALID["tracks"][1], {**VALID["tracks"][0], "waypoints": wp}],
+        )
+
+
+@pytest.mark.parametrize(
+    ("key", "bounds", "unit"), [("v_max", V_MAX_RANGE, "m/s"), ("a_max", A_MAX_RANGE, "m/s^2")]
+)
+def test_track_files_and_gym_make_share_the_speed_and_acceleration_limits(
+    tmp_path, key, bounds, unit
+):
+    low, high = bounds
+    for value in (low, high):
+        data = copy.deepcopy(VALID)
+        data["tracks"][0][key] = value
+        assert getattr(load_tracks(data)[0], key) == value
+        gym.make("robotino_gym/SplineTracking-v1", tasks="examples", **{key: value})
+    for value in (high * 1.001, low / 2):
+        data = copy.deepcopy(VALID)
+        data["tracks"][0][key] = value
+        limit = f"{key} must be a finite number in [{low}, {high}]"
+        with pytest.raises(ValueError, match=re.escape(f"tracks[0] ('a'): {limit} {unit}")):
+            load_tracks(data)
+        with pytest.raises(ValueError, match=re.escape(limit)):
+            Track("a", ((1.0, 1.0), (2.0, 1.0)), **{"v_max": 0.5, "a_max": 0.35, key: value})
+        with pytest.raises(ValueError, match=re.escape(limit)):
+            gym.make("robotino_gym/SplineTracking-v1", tasks="examples", **{key: value})
 
 
 def test_save_rejects_bad_input(tmp_path):

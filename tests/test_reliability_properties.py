@@ -39,6 +39,7 @@ from robotino_gym.field import (
     plan,
     save_tracks,
 )
+from robotino_gym.field.tracks import A_MAX_RANGE, V_MAX_RANGE
 from robotino_gym.model import (
     RobotinoParams,
     body_to_world,
@@ -400,7 +401,8 @@ def test_planner_does_not_refuse_for_rounding():
 # ------------------------------------------------------------------------------ track files
 names = st.text(min_size=1, max_size=12)
 field_points = st.tuples(st.floats(0.0, 5.6), st.floats(0.0, 5.6))
-limits = st.floats(1e-6, 100.0)
+speeds = st.floats(*V_MAX_RANGE)
+accelerations = st.floats(*A_MAX_RANGE)
 
 
 @st.composite
@@ -411,7 +413,7 @@ def tracks(draw):
     for label in labels:
         points = draw(st.lists(field_points, min_size=2, max_size=8))
         assume(all(math.dist(a, b) >= 1e-6 for a, b in itertools.pairwise(points)))
-        out.append(Track(label, points, draw(limits), draw(limits)))
+        out.append(Track(label, points, draw(speeds), draw(accelerations)))
     return out
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import numbers
 import os
@@ -11,6 +12,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from robotino_gym.field.tracks import A_MAX_RANGE, V_MAX_RANGE
 
 PLANTS = ("kinematic", "first_order", "motor")
 ACTIONS = ("twist", "wheel_speed", "voltage", "residual")
@@ -261,9 +264,9 @@ class EnvConfig:
         _in_range("preview_time", self.preview_time, 1e-3, 10.0)
         _in_range("preview_distance", self.preview_distance, 1e-3, 10.0)
         if self.v_max is not None:
-            _range_or_number("v_max", self.v_max, 1e-3, 1.0)
+            _range_or_number("v_max", self.v_max, *V_MAX_RANGE)
         if self.a_max is not None:
-            _range_or_number("a_max", self.a_max, 1e-3, 5.0)
+            _range_or_number("a_max", self.a_max, *A_MAX_RANGE)
         if self.a_lat_max is not None:
             _in_range("a_lat_max", self.a_lat_max, 1e-3, 20.0)
             if self.profile != "curvature":
@@ -324,12 +327,33 @@ class EnvConfig:
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> EnvConfig:
-        """Build a config from keyword arguments, rejecting unknown names."""
-        allowed = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(kwargs) - set(allowed))
-        if unknown:
-            raise ValueError(f"unknown config fields {unknown}; allowed: {allowed}")
+        """Build a config from keyword arguments; an unknown name raises ``ValueError``
+        suggesting the closest field."""
+        _check_names(kwargs)
         return cls(**kwargs)
+
+    def replace(self, **changes: Any) -> EnvConfig:
+        """A copy with ``changes`` applied and validated (unknown names as in
+        :meth:`from_kwargs`)."""
+        _check_names(changes)
+        return dataclasses.replace(self, **changes)
+
+
+def _check_names(kwargs: Mapping[str, Any]) -> None:
+    allowed = [f.name for f in dataclasses.fields(EnvConfig)]
+    unknown = [k for k in kwargs if k not in allowed]
+    if not unknown:
+        return
+    hints = []
+    for name in unknown:
+        close = difflib.get_close_matches(name, allowed, n=1)
+        hints.append(f"{name!r} (did you mean {close[0]!r}?)" if close else repr(name))
+    if all("did you mean" in h for h in hints):
+        rest = "help(robotino_gym.envs.EnvConfig) describes every field"
+    else:
+        rest = f"the fields are {allowed}"
+    noun = "field" if len(unknown) == 1 else "fields"
+    raise ValueError(f"unknown config {noun} {', '.join(hints)}; {rest}")
 
 
 def resolve_disturbances(config: EnvConfig) -> Disturbances:

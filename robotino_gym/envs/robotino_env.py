@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -35,7 +34,7 @@ class RobotinoEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def __init__(self, config: EnvConfig | None = None, **kwargs: Any) -> None:
         if config is not None and kwargs:
-            config = dataclasses.replace(config, **kwargs)
+            config = config.replace(**kwargs)
         elif config is None:
             config = EnvConfig.from_kwargs(**kwargs)
         self.config = config

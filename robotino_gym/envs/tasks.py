@@ -98,7 +98,8 @@ class TaskSource:
     a file or a list.
 
     Track sources are loaded and checked against the default field once, at construction; a
-    track that passes too close to a wall or machine raises ``ValueError`` naming both.
+    track that passes too close to a wall or machine raises ``ValueError`` naming the track,
+    the obstacle, the depth, the waypoints and the file (:func:`~robotino_gym.field.check_track`).
     """
 
     def __init__(
@@ -125,14 +126,15 @@ class TaskSource:
         if isinstance(tasks, str) and tasks == "llsf":
             self.tracks = None
             return
+        source = None  # a list
         if isinstance(tasks, str) and tasks == "examples":
-            tracks = example_tracks()
+            tracks, source = example_tracks(), "examples.json"
         elif isinstance(tasks, str) and tasks == "thesis":
-            tracks = thesis_tracks()
+            tracks, source = thesis_tracks(), "thesis.json"
         elif isinstance(tasks, str) and tasks == "validation":
-            tracks = validation_tracks()
+            tracks, source = validation_tracks(), "validation.json"
         elif isinstance(tasks, (str, os.PathLike)):
-            tracks = load_tracks(tasks)
+            tracks, source = load_tracks(tasks), os.fspath(tasks)
         else:
             items = list(tasks)
             if all(isinstance(t, Track) for t in items):
@@ -144,8 +146,9 @@ class TaskSource:
                     "tasks list items must be Track objects or mappings with name, waypoints, "
                     f"v_max, a_max; got {sorted({type(t).__name__ for t in items})}"
                 )
-        for track in tracks:
-            check_track(track, self.field)
+        for i, track in enumerate(tracks):
+            where = f"tasks[{i}]" if source is None else f"tracks[{i}] in {source}"
+            check_track(track, self.field, where=where)
         self.tracks = list(tracks)
 
     @property

@@ -18,7 +18,6 @@ Seeding: ``reset(seed=s)`` gives sub-env ``i`` the generator ``default_rng(s + i
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -69,7 +68,7 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         **kwargs: Any,
     ) -> None:
         if config is not None and kwargs:
-            config = dataclasses.replace(config, **kwargs)
+            config = config.replace(**kwargs)
         elif config is None:
             config = EnvConfig.from_kwargs(**kwargs)
         if config.render_mode is not None:

@@ -256,11 +256,23 @@ def spline_points(waypoints: ArrayLike, spacing: float = SAMPLE_SPACING) -> NDAr
     spline for x(k), one for y(k), ``k = 0..n-1``. Each piece gets ``ceil(1.5 chord / spacing)``
     samples (at least 8); both ends included. Returns ``(N, 2)`` [m].
     """
+    return spline_samples(waypoints, spacing)[1]
+
+
+def spline_samples(
+    waypoints: ArrayLike, spacing: float = SAMPLE_SPACING
+) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+    """:func:`spline_points` with the piece of each sample.
+
+    Returns ``(piece, points)``: sample ``i`` lies on the piece between waypoints ``piece[i]``
+    and ``piece[i] + 1`` (the last sample, the end point, on the last piece), and ``points``
+    ``(N, 2)`` [m].
+    """
     wp = np.asarray(waypoints, dtype=float)
-    k, _ = _index_samples(np.linalg.norm(np.diff(wp, axis=0), axis=-1), spacing)
+    k, piece = _index_samples(np.linalg.norm(np.diff(wp, axis=0), axis=-1), spacing)
     if len(wp) == 2:
-        return wp[0] + k[:, None] * (wp[1] - wp[0])
-    return CubicSpline(np.arange(len(wp)), wp, bc_type="natural")(k)
+        return piece, wp[0] + k[:, None] * (wp[1] - wp[0])
+    return piece, CubicSpline(np.arange(len(wp)), wp, bc_type="natural")(k)
 
 
 def _grade(wp: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -26,10 +26,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robotino_gym.field.llsf import ROBOT_RADIUS, Field, LLSFField
-from robotino_gym.field.planner import spline_points
+from robotino_gym.field.planner import spline_samples
 from robotino_gym.io import atomic_write_json
 
 __all__ = [
+    "A_MAX_RANGE",
+    "V_MAX_RANGE",
     "Track",
     "check_track",
     "example_tracks",
@@ -41,6 +43,11 @@ __all__ = [
 FieldLike = Field | LLSFField
 TRACK_KEYS = ("name", "waypoints", "v_max", "a_max")
 MIN_STEP = 1e-6  # [m], consecutive waypoints closer than this count as duplicates
+#: Allowed peak path speed [m/s] of a track, and of ``EnvConfig.v_max``, which overrides it: up
+#: to a little above the Robotino's top wheel speed (0.94 m/s at the nominal 3600 rpm).
+V_MAX_RANGE = (1e-3, 1.0)
+#: Allowed peak path acceleration [m/s^2] of a track, and of ``EnvConfig.a_max``.
+A_MAX_RANGE = (1e-3, 5.0)
 
 
 def _is_real(value: Any) -> bool:
@@ -54,9 +61,12 @@ def _finite(value: numbers.Real) -> bool:
         return False
 
 
-def _positive(where: str, key: str, value: Any, unit: str) -> float:
-    if not _is_real(value) or not _finite(value) or value <= 0.0:
-        raise ValueError(f"{where}: {key} must be a finite number > 0 {unit}, got {value!r}")
+def _limit(where: str, key: str, value: Any, bounds: tuple[float, float], unit: str) -> float:
+    low, high = bounds
+    if not (_is_real(value) and _finite(value) and low <= value <= high):
+        raise ValueError(
+            f"{where}: {key} must be a finite number in [{low}, {high}] {unit}, got {value!r}"
+        )
     return float(value)
 
 
@@ -102,9 +112,9 @@ class Track:
     waypoints:
         At least two ``(x, y)`` [m], field frame, no consecutive duplicates.
     v_max:
-        Peak speed of the velocity profile [m/s], > 0.
+        Peak speed of the velocity profile [m/s], in :data:`V_MAX_RANGE` (0.001 to 1).
     a_max:
-        Peak acceleration [m/s^2], > 0.
+        Peak acceleration [m/s^2], in :data:`A_MAX_RANGE` (0.001 to 5).
     """
 
     name: str
@@ -117,8 +127,8 @@ class Track:
             raise ValueError(f"track name must be a non-empty string, got {self.name!r}")
         where = f"track {self.name!r}"
         object.__setattr__(self, "waypoints", _waypoints(where, self.waypoints, None))
-        object.__setattr__(self, "v_max", _positive(where, "v_max", self.v_max, "m/s"))
-        object.__setattr__(self, "a_max", _positive(where, "a_max", self.a_max, "m/s^2"))
+        object.__setattr__(self, "v_max", _limit(where, "v_max", self.v_max, V_MAX_RANGE, "m/s"))
+        object.__setattr__(self, "a_max", _limit(where, "a_max", self.a_max, A_MAX_RANGE, "m/s^2"))
 
     @property
     def points(self) -> NDArray[np.float64]:
@@ -165,8 +175,8 @@ def _parse(data: Any, source: str, side: float) -> list[Track]:
             Track(
                 name=name,
                 waypoints=_waypoints(where, entry["waypoints"], side),
-                v_max=_positive(where, "v_max", entry["v_max"], "m/s"),
-                a_max=_positive(where, "a_max", entry["a_max"], "m/s^2"),
+                v_max=_limit(where, "v_max", entry["v_max"], V_MAX_RANGE, "m/s"),
+                a_max=_limit(where, "a_max", entry["a_max"], A_MAX_RANGE, "m/s^2"),
             )
         )
     return tracks
@@ -188,7 +198,8 @@ def load_tracks(
     ------
     ValueError
         Malformed JSON, missing or unknown keys, wrong types, fewer than 2 waypoints,
-        consecutive duplicates, NaN or inf, waypoints outside the field, v_max or a_max <= 0,
+        consecutive duplicates, NaN or inf, waypoints outside the field, v_max or a_max outside
+        :data:`V_MAX_RANGE` or :data:`A_MAX_RANGE` (the limits of ``EnvConfig`` too),
         duplicate names. The message names the file, the track (index and name) and the value.
     """
     side = float((field or LLSFField()).side)
@@ -267,12 +278,24 @@ def save_tracks(tracks: Iterable[Track], path: str | os.PathLike[str]) -> None:
 
 
 def check_track(
-    track: Track, field: FieldLike | None = None, robot_radius: float = ROBOT_RADIUS
+    track: Track,
+    field: FieldLike | None = None,
+    robot_radius: float = ROBOT_RADIUS,
+    where: str | None = None,
 ) -> float:
     """Check that the robot disk can follow the track's spline without touching anything.
 
     The spline is the natural cubic spline over the waypoint index (SPEC section 6), sampled
     every 0.01 m of chord length or finer.
+
+    Parameters
+    ----------
+    track, field:
+        The track and the field it is driven on (default :class:`LLSFField`).
+    robot_radius:
+        Least distance [m] the spline must keep from every wall and machine surface.
+    where:
+        Where the track comes from, for the error message, e.g. ``"tracks[0] in tracks.json"``.
 
     Returns
     -------
@@ -281,21 +304,34 @@ def check_track(
     Raises
     ------
     ValueError
-        If that distance is below ``robot_radius``; names the track and the obstacle.
+        If that distance is below ``robot_radius``. The message names the track, the obstacle,
+        how deep the robot disk enters it (``robot_radius`` minus the distance, > 0) and the
+        waypoints between which it does, e.g. ``track 'a': the robot enters M5 by 5.0 cm
+        between waypoints 2 and 3 of tracks[0] in tracks.json``.
     """
     if not isinstance(track, Track):
         raise ValueError(f"track must be a Track, got {type(track).__name__}")
     if not (np.isfinite(robot_radius) and robot_radius >= 0.0):
         raise ValueError(f"robot_radius must be a finite length >= 0 m, got {robot_radius}")
     field = LLSFField() if field is None else field
-    samples = spline_points(track.points)
+    piece, samples = spline_samples(track.points)
     d, k = field.clearance(samples)
     worst = int(np.argmin(d))
-    if d[worst] < robot_radius:
+    least = float(d[worst])
+    if least < robot_radius:
         x, y = samples[worst]
-        raise ValueError(
-            f"track {track.name!r}: its spline passes {float(d[worst]):.3f} m from "
-            f"{field.obstacle_names[int(k[worst])]} at ({x:.3f}, {y:.3f}); the robot needs "
-            f">= {robot_radius} m (its radius)"
+        obstacle = field.obstacle_names[int(k[worst])]
+        j = int(piece[worst])
+        spline = (
+            f"its spline passes {-100 * least:.1f} cm inside {obstacle}"
+            if least < 0
+            else f"its spline passes {100 * least:.1f} cm from {obstacle}"
         )
-    return float(d[worst])
+        raise ValueError(
+            f"track {track.name!r}: the robot enters {obstacle} by "
+            f"{100 * (robot_radius - least):.1f} cm between waypoints {j} and {j + 1}"
+            + (f" of {where}" if where else "")
+            + f" ({spline} at ({x:.3f}, {y:.3f}); the robot, a disk of radius "
+            f"{robot_radius} m, needs its spline that far from every wall and machine)"
+        )
+    return least

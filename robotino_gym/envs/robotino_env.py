@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 
 from robotino_gym.envs import core
 from robotino_gym.envs.batch import BatchCore
-from robotino_gym.envs.config import EnvConfig
+from robotino_gym.envs.config import RENDER_MODES, EnvConfig
 from robotino_gym.envs.tasks import Episode, TaskSource
 from robotino_gym.model import RobotinoParams
 
@@ -26,9 +26,11 @@ class RobotinoEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     the vector environment share every line of the episode logic.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {
-        "render_modes": ["human", "rgb_array"],
-        "render_fps": 25,
+    #: ``render_fps`` is the default config's ``1 / dt``; each instance's ``metadata`` carries
+    #: its own config's (read by ``RecordVideo`` and the ``"human"`` window's pacing).
+    metadata: dict[str, Any] = {  # noqa: RUF012 (gym.Env declares it so; instances replace it)
+        "render_modes": list(RENDER_MODES),
+        "render_fps": 1.0 / EnvConfig.dt,
     }
     kind: ClassVar[str] = "tracking"
 
@@ -38,6 +40,7 @@ class RobotinoEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         elif config is None:
             config = EnvConfig.from_kwargs(**kwargs)
         self.config = config
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / config.dt}
         self.render_mode = config.render_mode
         self.core = BatchCore(config, self.kind, 1)
         self.action_dim = self.core.action_dim
@@ -229,16 +232,51 @@ _COMMON_DOC = """
 
     ## Episode End
 
-    Termination: success (see below; ``info["is_success"]``), collision of the robot disk with a
-    wall or machine, or path deviation beyond ``max_deviation`` (failure). Truncation: after
-    ``time_limit_factor * planned_time + settle_time`` seconds. At the end ``info`` carries
-    ``episode_metrics`` (:data:`robotino_gym.metrics.METRIC_UNITS`). Stepping a finished episode
-    raises ``gymnasium.error.ResetNeeded``.
+    Termination, on success or on failure:
+
+    * success (``info["is_success"]``): {success};
+    * failure: a collision of the robot disk with a wall or machine, or a path deviation beyond
+      ``max_deviation``.
+
+    Truncation: after ``time_limit_factor * planned_time + settle_time`` seconds. At the end
+    ``info`` carries ``episode_metrics`` (see Info, below). Stepping a finished episode raises
+    ``gymnasium.error.ResetNeeded``.
+
+    ## Info
+
+    ``reset()`` and every ``step()`` return an ``info`` dict with these keys (poses are
+    ``(x [m], y [m], phi [rad])`` arrays in the field frame):
+
+    | key | meaning |
+    |---|---|
+    | ``task`` | name of the episode's track, or ``"start->goal"`` of a planned LLSF task |
+    | ``time`` | time since the start of the episode [s] |
+    | ``reference_time`` | the reference clock [s]: ``time`` (or, for PathFollowing's residual action, warped by ``a[3]``), held at the planned transport time once the reference has ended |
+    | ``pose`` | true pose of the robot |
+    | ``pose_estimate`` | the pose the controller sees (the odometry estimate with disturbances, else ``pose``) |
+    | ``pose_reference`` | the time-indexed reference pose |
+    | ``tracking_error`` | true distance to the reference position [m] |
+    | ``path_deviation`` | true distance to the nearest point of the path [m] |
+    | ``arc_length`` | arc length of the robot's true position projected on the path [m] |
+    | ``collision`` | the robot disk touches a wall or machine |
+    | ``is_success`` | the episode has ended in success |
+    | ``clean`` | the episode runs without disturbances (drawn with probability ``clean_fraction``, or always when there are none) |
+    | ``reward_terms`` | dict of every reward term's value in this step, before weighting |
+    | ``episode_metrics`` | only on the step that ends the episode (terminated or truncated): dict of the episode's metrics, :data:`robotino_gym.metrics.METRIC_UNITS` (``mse_path_mm2``, ``rms_path_error_mm``, ``max_path_error_mm``, ``goal_error_mm``, ``rms_tracking_error_mm``, ``max_tracking_error_mm``, ``rms_heading_error_deg``, ``transport_time_s``, ``planned_time_s``, ``success``, ``collision``) |
+
+    ## Rendering
+
+    ``render_mode`` (``metadata["render_modes"]``): ``"rgb_array"``, where ``render()``
+    returns a 480 x 480 x 3 ``uint8`` frame of the field, the path, the robot and its trail, or
+    ``"human"``, which draws the same into a matplotlib window on every reset and step. Either
+    way ``metadata["render_fps"]`` is ``1 / dt`` (50 at the default 0.02 s), so that a video
+    recorded with ``gymnasium.wrappers.RecordVideo`` plays in real time.
 
     ## Arguments
 
     Every field of :class:`robotino_gym.envs.EnvConfig` as a keyword of ``gym.make``, or
-    ``config=EnvConfig(...)``; bad values raise ``ValueError`` naming the allowed values.
+    ``config=EnvConfig(...)``; ``help(EnvConfig)`` gives each one's meaning, unit and range.
+    Bad values raise ``ValueError`` naming the field and the allowed values.
 
     ## Version History
 
@@ -276,9 +314,9 @@ class SplineTrackingEnv(RobotinoEnv):
     """
 
     __doc__ = (__doc__ or "") + _COMMON_DOC.replace(
-        "## Episode End\n",
-        "## Episode End\n\n    Success: the reference has ended and the robot is within "
-        "``goal_tolerance`` of the goal and at rest (speed below ``rest_speed``).\n",
+        "{success}",
+        "the reference has ended and the robot is\n      within ``goal_tolerance`` of the "
+        "goal and at rest, its speed below ``rest_speed``",
     )
 
 
@@ -298,8 +336,8 @@ class PathFollowingEnv(RobotinoEnv):
     """
 
     __doc__ = (__doc__ or "") + _COMMON_DOC.replace(
-        "## Episode End\n",
-        "## Episode End\n\n    Success: the robot has reached the end of the path and is within "
-        "``goal_tolerance`` of the goal and at rest, whenever that is.\n",
+        "{success}",
+        "the robot has reached the end of the path\n      and is within ``goal_tolerance`` "
+        "of the goal and at rest, whenever that is",
     )
     kind: ClassVar[str] = "path"

@@ -141,60 +141,157 @@ class EnvConfig:
 
     All fields can be passed to ``gym.make(id, **kwargs)``; ``gym.make(id, config=EnvConfig(...))``
     works too. Values are checked here, so a bad setting fails at construction with a
-    ``ValueError`` that lists the allowed values.
+    ``ValueError`` that names the field and the allowed values or range; a misspelt name gets
+    the closest field suggested. Ranges below are inclusive.
+
+    Parameters
+    ----------
+    plant : str, default "first_order"
+        Plant model: ``"kinematic"`` (the command acts at once), ``"first_order"`` (the
+        identified response of the robot's speed controller, k / (1 + T s), T = 0.05 s, k = 0.9)
+        or ``"motor"`` (rigid body and DC motors with the inner wheel-speed loop).
+    dt : float, default 0.02
+        Control period [s], in [0.001, 0.1]; the thesis' controller runs at 0.02 s. Rendering
+        follows it: ``metadata["render_fps"]`` is ``1 / dt``.
+    inner_rate : float, default 900.0
+        Rate of the motor plant's inner wheel-speed loop and integration [Hz], in [100.0,
+        20000.0] (the EA05 firmware's 900 Hz).
+    tasks : str, path or list, default "llsf"
+        ``"llsf"`` (random transport tasks planned on a visibility graph), ``"examples"``,
+        ``"thesis"``, ``"validation"`` (10 planned tasks from a fixed seed, for model
+        selection), the path of a track file, or a non-empty list of tracks
+        (:class:`~robotino_gym.field.Track` or mappings with ``name``, ``waypoints``, ``v_max``,
+        ``a_max``). Every track is checked against the walls and machines at construction.
+    randomize_facings : bool, default True
+        For ``tasks="llsf"``: draw the machines' facing directions at random (multiples of 90°).
+    layout_episodes : int, default 10
+        For ``tasks="llsf"`` with random facings: episodes driven on one layout before a new one
+        is drawn, in [1, 1000000] (the league redraws facings per match, and a robot drives
+        many tasks per match; a new layout costs about 10 ms of planning-graph set-up). A seeded
+        reset always draws anew.
+    clearance : float, default 0.05
+        For ``tasks="llsf"``: extra clearance of planned paths beyond the robot radius [m], in
+        [0.0, 0.5].
+    v_max : float, (low, high) or None, default None
+        Peak path speed of the velocity profile [m/s], in [0.001, 1.0] (the range of a track
+        file's ``v_max``), a number or a ``(low, high)`` range drawn per episode; ``None``: the
+        track's own (0.5 m/s for planned LLSF tasks, the thesis' setting).
+    a_max : float, (low, high) or None, default None
+        Peak path acceleration [m/s^2], in [0.001, 5.0] (as a track file's ``a_max``), a number
+        or a range; ``None``: the track's own (0.35 m/s^2 for planned tasks).
+    profile : str, default "sinoid"
+        Velocity profile: ``"sinoid"`` (the thesis'), ``"ramp"`` or ``"curvature"`` (also bounds
+        lateral acceleration, wheel speeds and yaw rate; the transport time stays exact).
+    a_lat_max : float or None, default None
+        Lateral-acceleration limit of the ``"curvature"`` profile [m/s^2], in [0.001, 20.0];
+        ``None``: the profile's default (0.5). Only valid with ``profile="curvature"``.
+    reparam : str, default "exact"
+        Arc-length re-parametrisation of the spline: ``"exact"`` or ``"thesis"`` (the thesis'
+        approximation).
+    action : str, default "twist"
+        ``"twist"`` (body-twist set-point), ``"wheel_speed"``, ``"voltage"`` (``plant="motor"``
+        only) or ``"residual"`` (a bounded correction of the cascade controller; zero action is
+        the baseline). The env docstring's Action Space gives the scales.
+    residual_scale : float, default 0.2
+        Bound of the residual correction as a fraction of the robot's speed limits, in [1e-06,
+        1.0] (``action="residual"``).
+    k_p : float, default 8.0
+        Gain of the cascade controller behind the residual action [1/s], in [1e-06, 100.0]
+        (the thesis' tuned value 8).
+    time_warp : float, default 0.5
+        PathFollowing with ``action="residual"``: the reference clock runs at
+        ``1 + time_warp * a[3]``; in [0.0, 1.0].
+    preview_points : int, default 5
+        Number of upcoming reference points in the observation, in [0, 50].
+    preview_time : float, default 0.2
+        Spacing of the preview points in time [s], in [0.001, 10.0] (SplineTracking).
+    preview_distance : float, default 0.1
+        Spacing of the preview points in arc length [m], in [0.001, 10.0] (PathFollowing).
+    history : int, default 0
+        Previous observations appended to the current one (frame stacking), in [0, 16]: with
+        ``history=k`` the observation is the current one followed by the ``k`` before it, most
+        recent first, ``k + 1`` times as long; at a reset the past slots hold the reset
+        observation. 0: the current observation only.
+    disturbances : str, default "none"
+        Disturbance preset, ``"none"`` or ``"realistic"``; the seven items below override it one
+        by one (``None``: the preset's value; :class:`Disturbances` describes each).
+    param_spread : float or None, default None
+        Relative half-width of the per-episode randomisation of the plant's parameters, in
+        [0.0, 0.5] (realistic: 0.1).
+    battery_voltage : float, (low, high), False or None, default None
+        Battery voltage drawn per episode [V], in [18.0, 24.0], a number or a range (realistic:
+        22.5 to 24); ``False``: the nominal 24 V. Motor plant only.
+    wheel_slip : bool or None, default None
+        Wheel slip above the traction limit (motor plant; the other plants get a drifting
+        odometry instead). Realistic: True.
+    odometry_scale_error : float or None, default None
+        Relative half-width of the per-wheel effective radius error seen by the odometry, in
+        [0.0, 0.2] (realistic: 0.002).
+    encoder_quantisation : bool or None, default None
+        Odometry from encoder increments (2000 per motor revolution) instead of exact angles.
+        Realistic: True.
+    localisation_noise : tuple, bool or None, default None
+        Laser-like absolute position fixes ``(rate [Hz], std [m], std [rad][, blend])``: rate
+        in [0.01, 1000.0], the standard deviations in [0.0, 1.0], blend (the fraction of the way
+        each fix moves the estimate) in [1e-06, 1.0], default 1; ``True``: the realistic
+        ``(10, 0.005, 0.01, 0.1)``; ``False``: no fixes.
+    latency_steps : int or None, default None
+        Actuation latency in control periods, in [0, 10] (realistic: 1).
+    clean_fraction : float, default 0.0
+        Probability, in [0.0, 1.0], that an episode is *clean*: run exactly as with
+        ``disturbances="none"`` (nominal plant, true pose and twist observed, no latency, no
+        wheel slip) instead of with the disturbances configured above. Drawn per robot and
+        episode at reset (``info["clean"]``). For training agents that work with and without
+        disturbances, e.g. ``disturbances="realistic", clean_fraction=0.5``. 0: every episode
+        has the configured disturbances; without disturbances it has no effect. Not available
+        together with ``plant="motor"`` and ``wheel_slip`` (the slip model is a setting of the
+        plant, shared by a batch).
+    max_deviation : float, default 0.25
+        Path deviation that ends the episode as a failure [m], in [0.001, 10.0].
+    goal_tolerance : float, default 0.01
+        Distance to the goal for success [m], in [0.0001, 1.0].
+    rest_speed : float, default 0.005
+        Speed below which the robot counts as at rest [m/s], in [1e-05, 1.0] (yaw rate: 10
+        times that in rad/s).
+    start_noise : float, default 0.0
+        Standard deviation of the random offset of the start pose from the reference start
+        [m] (and [rad] for the heading), in [0.0, 1.0].
+    time_limit_factor : float, default 1.5
+        Truncation after ``time_limit_factor * planned_time + settle_time``, in [1.0, 100.0].
+    settle_time : float, default 3.0
+        Extra time allowed after the planned transport time [s], in [0.0, 600.0].
+    reward : str, default "bounded"
+        Reward scheme: ``"bounded"`` (the v1 envs: per-step terms in [0, 1], success completes
+        the episode's earnings) or ``"cost"`` (the v0 envs: costs, with the ``forfeit`` term).
+    reward_weights : mapping or None, default None
+        Weights of the reward terms by name, finite numbers (names missing keep the scheme's
+        defaults; an unknown name is refused). The env docstring's Rewards lists the terms.
+    render_mode : str or None, default None
+        ``None``, ``"rgb_array"`` (``render()`` returns a 480 x 480 x 3 ``uint8`` frame) or
+        ``"human"`` (a matplotlib window paced at ``render_fps``).
     """
 
     plant: str = "first_order"
-    """Plant model: ``"kinematic"``, ``"first_order"`` (identified response) or ``"motor"``."""
     dt: float = 0.02
-    """Control period [s], 0.001 to 0.1; the thesis' controller runs at 0.02 s."""
     inner_rate: float = 900.0
-    """Rate of the motor plant's inner wheel-speed loop and integration [Hz] (EA05 firmware)."""
     tasks: Any = "llsf"
-    """``"llsf"`` (random A*-planned transport tasks), ``"examples"``, ``"thesis"``,
-    ``"validation"`` (planned tasks from a fixed seed, for model selection), a path to a track
-    file, or a list of tracks (:class:`~robotino_gym.field.Track` or mappings)."""
     randomize_facings: bool = True
-    """For ``tasks="llsf"``: draw the machines' facing directions at random (multiples of 90°)."""
     layout_episodes: int = 10
-    """For ``tasks="llsf"`` with random facings: episodes driven on one layout before a new one
-    is drawn (the league redraws facings per match, and a robot drives many tasks per match; a
-    new layout costs about 10 ms of planning-graph set-up). A seeded reset always draws anew."""
     clearance: float = 0.05
-    """For ``tasks="llsf"``: extra clearance of planned paths beyond the robot radius [m]."""
     v_max: Any = None
-    """Maximum path speed [m/s], a number or a ``(low, high)`` range drawn per episode;
-    ``None``: the track's own (0.5 m/s for planned LLSF tasks, the thesis' setting)."""
     a_max: Any = None
-    """Maximum path acceleration [m/s^2], number or range; ``None``: the track's own (0.35)."""
     profile: str = "sinoid"
-    """Velocity profile: ``"sinoid"`` (thesis), ``"ramp"`` or ``"curvature"``."""
     a_lat_max: float | None = None
-    """Lateral-acceleration limit of the ``"curvature"`` profile [m/s^2], 0.001 to 20;
-    ``None``: the profile's default (0.5). Only valid with ``profile="curvature"``."""
     reparam: str = "exact"
-    """Arc-length re-parametrisation of the spline: ``"exact"`` or ``"thesis"``."""
     action: str = "twist"
-    """``"twist"``, ``"wheel_speed"``, ``"voltage"`` (motor plant only) or ``"residual"``."""
     residual_scale: float = 0.2
-    """Bound of the residual correction as a fraction of the speed limits (residual action)."""
     k_p: float = 8.0
-    """Gain of the cascade controller behind the residual action [1/s]."""
     time_warp: float = 0.5
-    """PathFollowing residual action: the reference clock runs at ``1 + time_warp * a[3]``."""
     preview_points: int = 5
-    """Number of upcoming reference points in the observation."""
     preview_time: float = 0.2
-    """Spacing of the preview points in time [s] (SplineTracking)."""
     preview_distance: float = 0.1
-    """Spacing of the preview points in arc length [m] (PathFollowing)."""
     history: int = 0
-    """Previous observations appended to the current one, 0 to 16 (frame stacking): with
-    ``history=k`` the observation is the current one followed by the ``k`` before it, most
-    recent first, ``k + 1`` times as long; at a reset the past slots hold the reset
-    observation. 0 (default): the current observation only."""
     disturbances: str = "none"
-    """Disturbance preset, ``"none"`` or ``"realistic"``; items can be overridden one by one."""
     param_spread: float | None = None
     battery_voltage: Any = None
     wheel_slip: bool | None = None
@@ -203,33 +300,15 @@ class EnvConfig:
     localisation_noise: Any = None
     latency_steps: int | None = None
     clean_fraction: float = 0.0
-    """Probability, 0 to 1, that an episode is *clean*: run exactly as with
-    ``disturbances="none"`` (nominal plant, true pose and twist observed, no latency, no wheel
-    slip) instead of with the disturbances configured above. Drawn per robot and episode at
-    reset (``info["clean"]``). For training agents that work with and without disturbances,
-    e.g. ``disturbances="realistic", clean_fraction=0.5``. 0 (default): every episode has the
-    configured disturbances; without disturbances it has no effect. Not available together
-    with ``plant="motor"`` and ``wheel_slip`` (the slip model is a setting of the plant, shared
-    by a batch): a ``ValueError`` asks for ``wheel_slip=False`` or another plant."""
     max_deviation: float = 0.25
-    """Path deviation that ends the episode as a failure [m]."""
     goal_tolerance: float = 0.01
-    """Distance to the goal for success [m]."""
     rest_speed: float = 0.005
-    """Speed below which the robot counts as at rest [m/s] (yaw rate: 10x that in rad/s)."""
     start_noise: float = 0.0
-    """Std of the random offset of the start pose from the reference start [m] (and [rad])."""
     time_limit_factor: float = 1.5
-    """Truncation after ``time_limit_factor * planned_time + settle_time``."""
     settle_time: float = 3.0
-    """Extra time allowed after the planned transport time [s]."""
     reward: str = "bounded"
-    """Reward scheme: ``"bounded"`` (the v1 envs: per-step terms in [0, 1], success completes the
-    episode's earnings) or ``"cost"`` (the v0 envs: costs, with the ``forfeit`` term)."""
     reward_weights: Mapping[str, float] | None = None
-    """Weights of the reward terms (missing names keep the env's defaults)."""
     render_mode: str | None = None
-    """``None``, ``"human"`` or ``"rgb_array"``."""
 
     def __post_init__(self) -> None:
         _one_of("plant", self.plant, PLANTS)

@@ -32,7 +32,7 @@ def test_render_fps_is_one_over_dt_per_instance(env_id, dt, fps):
     assert env.metadata["render_modes"] == ["human", "rgb_array"]
 
 
-@pytest.mark.parametrize("dt", [0.04, pytest.param(0.02, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("dt", [0.02, 0.04])
 def test_a_recorded_video_plays_in_real_time(tmp_path, dt):
     """The video of an episode lasts as long as the episode: one frame per step at 1 / dt."""
     pytest.importorskip("moviepy")
@@ -192,4 +192,25 @@ def test_a_new_episode_redraws_without_piling_up_legends():
     assert len(fig.legends) == 1
     assert fig.texts[0].get_text() == "SplineTrackingEnv: around_m9"
     assert len(fig.texts) == 2
+    env.close()
+
+
+def test_a_blitted_frame_is_the_full_redraw():
+    """Frames redraw only the moving artists over the episode's static picture; the pixels
+    are those of drawing everything anew."""
+    env = SplineTrackingEnv(tasks="examples", render_mode="rgb_array")
+    env.reset(seed=0, options={"track": "around_m9"})
+    for _ in range(30):
+        env.step(np.zeros(3, dtype=np.float32))
+        frame = env.render()
+    renderer = env._renderer
+    for artist in renderer.moving:
+        artist.set_animated(False)
+    renderer.fig.canvas.draw()
+    full = np.asarray(renderer.fig.canvas.buffer_rgba())[..., :3]
+    assert np.array_equal(frame, full)
+    # and the moving part did move: the robot is drawn where the env says it is
+    x, y, _ = env.core.pose[0]
+    px, py = renderer.ax.transData.transform([(x, y)])[0]
+    assert tuple(frame[480 - int(py), int(px)]) != (255, 255, 255)
     env.close()

@@ -169,6 +169,7 @@ class FieldRenderer:
         self._status = self.fig.text(0.5, 1 - 20 / size_px, "", ha="center", va="top", fontsize=8)
         self._key: tuple[int, int] | None = None
         self._artists: dict[str, Any] = {}
+        self._background: Any = None
 
     def _setup(self, frame: dict[str, Any]) -> None:
         patches = require("matplotlib.patches")
@@ -213,6 +214,19 @@ class FieldRenderer:
         )
         self._title.set_text(frame["title"])
         self._artists = {"trail": trail, "robot": robot, "heading": heading, "ref": ref}
+        if self.mode == "rgb_array":
+            # blitting: the static picture is drawn once per episode and kept as pixels; a
+            # frame restores it and draws only the moving artists, which lie above every
+            # static one (zorder 5 to 7), so the result is the full redraw's
+            for artist in self.moving:
+                artist.set_animated(True)
+            self.fig.canvas.draw()
+            self._background = self.fig.canvas.copy_from_bbox(self.fig.bbox)
+
+    @property
+    def moving(self) -> list[Any]:
+        """The artists that change from frame to frame."""
+        return [*self._artists.values(), self._status]
 
     def draw(self, frame: dict[str, Any]) -> NDArray[np.uint8] | None:
         key = (id(frame["path"]), id(frame["field"]))
@@ -232,8 +246,11 @@ class FieldRenderer:
             f"    path deviation {1e3 * frame['path_deviation']:.1f} mm"
         )
         if self.mode == "rgb_array":
-            self.fig.canvas.draw()
-            return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+            canvas = self.fig.canvas
+            canvas.restore_region(self._background)
+            for artist in self.moving:
+                (artist.axes or self.fig).draw_artist(artist)
+            return np.asarray(canvas.buffer_rgba())[..., :3].copy()
         self.fig.canvas.draw_idle()
         self._plt.pause(1.0 / self.fps)
         return None

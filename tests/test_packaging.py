@@ -152,3 +152,18 @@ def test_the_readme_snippet_runs_outside_the_repository(tmp_path):
         # the reset's frame and one per step until the episode ends, at arrival (11.68 s):
         # the video plays in real time (at 25 fps, the earlier rate, it lasted 23.4 s)
         assert clip.duration == pytest.approx(11.68 + 0.02, abs=0.041)
+
+
+def test_the_readme_quick_start_is_two_commands_with_cpu_torch():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = readme.split("## Quick start", 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
+    commands = [line for line in block.splitlines() if line and not line.startswith("#")]
+    assert len(commands) == 2
+    torch = next(part for part in commands[1].split(" && ") if '"torch==' in part)
+    assert re.fullmatch(
+        r'pip install "torch==[\d.]+" --(extra-)?index-url https://download\.pytorch\.org/whl/cpu',
+        torch,
+    ), torch
+    # the same pin as CI's
+    pin = re.search(r"torch==[\d.]+", torch).group(0)
+    assert pin in (ROOT / ".ci" / "run").read_text(encoding="utf-8")

@@ -140,7 +140,7 @@ class FieldRenderer:
             from matplotlib.figure import Figure
 
             self.fig = Figure(figsize=(size_px / 100, size_px / 100), dpi=100)
-            FigureCanvasAgg(self.fig)
+            self._agg: Any = FigureCanvasAgg(self.fig)
             self._plt = None
         else:
             import matplotlib.pyplot as plt
@@ -152,6 +152,7 @@ class FieldRenderer:
                 )
             self._plt = plt
             self.fig = plt.figure(figsize=(size_px / 100, size_px / 100), dpi=100)
+            self._agg = None
         self.mode = mode
         self.fps = float(fps)
         # fixed margins in pixels: y label and ticks on the left; title and status line on
@@ -179,8 +180,8 @@ class FieldRenderer:
             legend.remove()
         draw_field(ax, frame["field"])
         ax.tick_params(labelsize=8)
-        ax.xaxis.label.set_size(9)
-        ax.yaxis.label.set_size(9)
+        ax.xaxis.label.set_fontsize(9)
+        ax.yaxis.label.set_fontsize(9)
         ax.xaxis.labelpad = 1
         path = frame["path"]
         s = np.linspace(0.0, path.length, 400)
@@ -220,8 +221,8 @@ class FieldRenderer:
             # static one (zorder 5 to 7), so the result is the full redraw's
             for artist in self.moving:
                 artist.set_animated(True)
-            self.fig.canvas.draw()
-            self._background = self.fig.canvas.copy_from_bbox(self.fig.bbox)
+            self._agg.draw()
+            self._background = self._agg.copy_from_bbox(self.fig.bbox)
 
     @property
     def moving(self) -> list[Any]:
@@ -246,11 +247,10 @@ class FieldRenderer:
             f"    path deviation {1e3 * frame['path_deviation']:.1f} mm"
         )
         if self.mode == "rgb_array":
-            canvas = self.fig.canvas
-            canvas.restore_region(self._background)
+            self._agg.restore_region(self._background)
             for artist in self.moving:
                 (artist.axes or self.fig).draw_artist(artist)
-            return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+            return np.asarray(self._agg.buffer_rgba())[..., :3].copy()
         self.fig.canvas.draw_idle()
         self._plt.pause(1.0 / self.fps)
         return None

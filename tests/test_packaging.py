@@ -4,7 +4,6 @@ repository, with no ``PYTHONPATH``."""
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 import os
 import re
@@ -39,26 +38,53 @@ def _packages_in_pyproject() -> set[str] | None:
     return {re.split(r"[.*]", pattern)[0] for pattern in include}
 
 
-def _stale_install() -> str | None:
+def _clean_env() -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["MPLBACKEND"] = "Agg"
+    return env
+
+
+#: Prints what the interpreter, run outside the checkout, has installed as robotino_gym.
+_INSTALLED = """
+import importlib.metadata as m, json
+try:
+    d = m.distribution("robotino_gym")
+except m.PackageNotFoundError:
+    print("null")
+else:
+    print(json.dumps([d.read_text("direct_url.json"), d.read_text("top_level.txt")]))
+"""
+
+
+def _stale_install(tmp_path: Path) -> str | None:
     """Why the installed distribution cannot stand for this checkout, or ``None``.
 
     An editable install of another checkout, or one made from an older ``pyproject.toml``
     (its top-level packages differ from this one's), is the developer's environment, not the
     project: the test says to reinstall instead of failing. A regular install, or none at all,
-    is what a user has, and the test runs.
+    is what a user has, and the test runs. The distribution is looked up the way the snippet
+    will see it: by this interpreter, outside the checkout (whose own ``*.egg-info`` would
+    answer first on ``sys.path`` here).
     """
-    try:
-        dist = importlib.metadata.distribution("robotino_gym")
-    except importlib.metadata.PackageNotFoundError:
+    run = subprocess.run(
+        [sys.executable, "-c", _INSTALLED],
+        cwd=tmp_path,
+        env=_clean_env(),
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    found = json.loads(run.stdout)
+    if found is None:
         return None
-    direct = json.loads(dist.read_text("direct_url.json") or "{}")
+    direct = json.loads(found[0] or "{}")
     if not direct.get("dir_info", {}).get("editable"):
         return None
     source = Path(urllib.parse.unquote(urllib.parse.urlparse(direct["url"]).path))
     if source.resolve() != ROOT:
         return f"robotino_gym is installed in editable mode from {source}, not from {ROOT}"
     wanted = _packages_in_pyproject()
-    installed = set((dist.read_text("top_level.txt") or "").split())
+    installed = set((found[1] or "").split())
     if wanted is not None and installed != wanted:
         return (
             f"the editable install predates pyproject.toml (packages {sorted(installed)}, "
@@ -69,17 +95,15 @@ def _stale_install() -> str | None:
 
 def _outside(tmp_path: Path, code: str, timeout: float) -> subprocess.CompletedProcess:
     """Run ``code`` as a script in ``tmp_path`` with this interpreter and no PYTHONPATH."""
-    reason = _stale_install()
+    reason = _stale_install(tmp_path)
     if reason:
         pytest.skip(reason)
     script = tmp_path / "snippet.py"
     script.write_text(code, encoding="utf-8")
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env["MPLBACKEND"] = "Agg"
     return subprocess.run(
         [sys.executable, str(script)],
         cwd=tmp_path,
-        env=env,
+        env=_clean_env(),
         capture_output=True,
         text=True,
         timeout=timeout,

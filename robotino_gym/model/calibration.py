@@ -40,7 +40,7 @@ def fit_first_order(t: ArrayLike, y: ArrayLike, step: float) -> tuple[float, flo
     if not (math.isfinite(step) and step != 0):
         raise ValueError(f"step must be finite and non-zero, got {step!r}")
     k0 = y[-1] / step
-    reached = np.nonzero(y / (step * k0) >= 1.0 - math.exp(-1.0))[0] if k0 > 0 else []
+    reached = np.nonzero(y / (step * k0) >= 1.0 - math.exp(-1.0))[0] if k0 > 0 else np.empty(0, int)
     t0 = t[reached[0]] if len(reached) and t[reached[0]] > 0 else (t[-1] - t[0]) / 5.0
     (k, tc), _ = curve_fit(
         lambda tt, k, tc: _first_order(tt, k, tc, step),
@@ -89,7 +89,7 @@ def step_response(
     for _ in range(steps):
         state = plant.step(state, command, dt)
         ys.append(state[..., TWIST][..., index])
-    return np.arange(steps + 1) * dt, np.stack(ys, axis=-1)
+    return np.arange(steps + 1, dtype=float) * dt, np.stack(ys, axis=-1)
 
 
 #: Calibration steps inside the linear range (SPEC section 4): axis, amplitude, unit.

@@ -168,6 +168,7 @@ def integrate_pose(pose: ArrayLike, twist: ArrayLike, dt: ArrayLike) -> NDArray[
     """
     pose = check_vec3("pose", pose)
     xi = check_vec3("twist", twist)
+    dt = np.asarray(dt, dtype=float)
     dphi = xi[..., 2] * dt
     half = 0.5 * dphi
     heading = pose[..., 2] + half

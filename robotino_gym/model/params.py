@@ -12,9 +12,13 @@ import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
+
+#: A parameter's value: one float, or an array of them with one value per robot.
+Parameter: TypeAlias = float | NDArray[np.float64]
 
 #: Fields that :meth:`RobotinoParams.randomised` varies (``k_t`` also sets ``k_e``).
 RANDOMISED_FIELDS = ("mass", "J_r", "k_t", "R", "b_m", "battery_voltage")
@@ -31,38 +35,38 @@ class RobotinoParams:
     """
 
     # --- geometry -------------------------------------------------------------------------
-    wheel_radius: ArrayLike = 0.040  # r [m], rulebook (wheel 80 mm), REC API2 OmniDriveModel.h
-    gear_ratio: ArrayLike = 16.0  # i [-], rulebook (4:1 planetary x 4:1 belt), REC
-    wheel_distance: ArrayLike = 0.132  # l [m] centre to wheel, REC controld2.conf [DriveLayout] rb
-    chassis_radius: ArrayLike = 0.185  # [m] (diameter 370 mm), rulebook, thesis 1.2.1
+    wheel_radius: Parameter = 0.040  # r [m], rulebook (wheel 80 mm), REC API2 OmniDriveModel.h
+    gear_ratio: Parameter = 16.0  # i [-], rulebook (4:1 planetary x 4:1 belt), REC
+    wheel_distance: Parameter = 0.132  # l [m] centre to wheel, REC controld2.conf [DriveLayout] rb
+    chassis_radius: Parameter = 0.185  # [m] (diameter 370 mm), rulebook, thesis 1.2.1
     # --- rigid body -----------------------------------------------------------------------
-    mass: ArrayLike = 11.0  # m [kg], rulebook (plus up to max_payload)
-    max_payload: ArrayLike = 6.0  # [kg], rulebook
+    mass: Parameter = 11.0  # m [kg], rulebook (plus up to max_payload)
+    max_payload: Parameter = 6.0  # [kg], rulebook
     # yaw inertia: estimate, range 0.10-0.19 (an 11 kg disc of radius 0.185 m gives 0.188)
-    J_r: ArrayLike = 0.15  # [kg m^2], estimate
+    J_r: Parameter = 0.15  # [kg m^2], estimate
     # --- drive unit: Dunker GR 42x25 (datasheet values quoted in BrOleg5/research-wheel-slippage)
-    R: ArrayLike = 5.95  # [ohm] armature resistance
-    L: ArrayLike = 8.9e-3  # [H] armature inductance (neglected: L/R = 1.5 ms, (2.33))
-    k_t: ArrayLike = 0.0514  # [N m/A] torque constant
-    k_e: ArrayLike = 0.0514  # [V s/rad] back-EMF constant (= k_t in SI)
-    J_motor: ArrayLike = 7.1e-6  # [kg m^2] rotor inertia
-    J_wheel: ArrayLike = 0.0  # [kg m^2] wheel inertia at the wheel shaft: not in the sources,
+    R: Parameter = 5.95  # [ohm] armature resistance
+    L: Parameter = 8.9e-3  # [H] armature inductance (neglected: L/R = 1.5 ms, (2.33))
+    k_t: Parameter = 0.0514  # [N m/A] torque constant
+    k_e: Parameter = 0.0514  # [V s/rad] back-EMF constant (= k_t in SI)
+    J_motor: Parameter = 7.1e-6  # [kg m^2] rotor inertia
+    J_wheel: Parameter = 0.0  # [kg m^2] wheel inertia at the wheel shaft: not in the sources,
     #                           neglected as in SPEC 5 (J_AS = J_motor i^2)
-    b_m: ArrayLike = 2.2e-5  # [N m s/rad] viscous friction at the motor shaft, identified (same)
-    T_c: ArrayLike = 7.5e-3  # [N m] Coulomb friction at the motor shaft, 7-8 mN m identified (same)
-    nominal_motor_rpm: ArrayLike = 3600.0  # [rpm] nominal motor speed, rulebook
-    nominal_torque: ArrayLike = 0.038  # [N m] nominal motor torque (3.8 N cm), rulebook
+    b_m: Parameter = 2.2e-5  # [N m s/rad] viscous friction at the motor shaft, identified (same)
+    T_c: Parameter = 7.5e-3  # [N m] Coulomb friction at the motor shaft, 7-8 mN m identified (same)
+    nominal_motor_rpm: Parameter = 3600.0  # [rpm] nominal motor speed, rulebook
+    nominal_torque: Parameter = 0.038  # [N m] nominal motor torque (3.8 N cm), rulebook
     # --- electrics and sensors ------------------------------------------------------------
-    supply_voltage: ArrayLike = 24.0  # [V] nominal supply = PWM full scale, REC controld2.conf
-    battery_voltage: ArrayLike = 24.0  # [V] actual battery voltage at the motor drivers
-    min_voltage: ArrayLike = 22.5  # [V] REC controld2.conf stops the motors below this
+    supply_voltage: Parameter = 24.0  # [V] nominal supply = PWM full scale, REC controld2.conf
+    battery_voltage: Parameter = 24.0  # [V] actual battery voltage at the motor drivers
+    min_voltage: Parameter = 22.5  # [V] REC controld2.conf stops the motors below this
     encoder_resolution: int = 2000  # [increments / motor revolution], REC controld2.conf (mer)
     # --- contact --------------------------------------------------------------------------
     # Coulomb friction coefficient of the omni wheels' rubber rollers on the field floor. No
     # measurement is published; rubber on a dry, smooth floor lies between 0.5 and 0.8, and the
     # thesis notes the wheels spin at high accelerations (chapter 3.3), so we take the low middle.
-    mu: ArrayLike = 0.6  # [-], estimate
-    g: ArrayLike = 9.81  # [m/s^2]
+    mu: Parameter = 0.6  # [-], estimate
+    g: Parameter = 9.81  # [m/s^2]
 
     def __post_init__(self) -> None:
         shapes = []

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import ClassVar, Protocol
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,6 +49,7 @@ class Plant(Protocol):
 
     name: str
     params: RobotinoParams
+    __dataclass_fields__: ClassVar[dict[str, Any]]  # every plant is a dataclass
 
     @property
     def state_size(self) -> int: ...
@@ -175,7 +176,7 @@ def rigid_body_derivative(
     if coulomb:
         q = _t_apply(u, v, w, ll)
         f = [fj - p.coulomb_force * np.sign(qj) for fj, qj in zip(f, q, strict=True)]
-    fu, fv, fw = _tt_apply(*f, ll)
+    fu, fv, fw = _tt_apply(f[0], f[1], f[2], ll)
     u_dot = (p.mass * w * v - 1.5 * p.beta * u + fu) / p.m_t
     v_dot = (-p.mass * w * u - 1.5 * p.beta * v + fv) / p.m_t
     w_dot = (-3.0 * ll**2 * p.beta * w + fw) / p.J_t
@@ -432,12 +433,13 @@ class MotorPlant(_PlantBase):
                 c = s[..., self.PID_STATE]
                 pid_state = PIDState(c[..., 0:3], c[..., 3:6], c[..., 6:9])
                 pid = replace(self.controller, dt=h)
-                q_ref = _t_apply(*ref, ll)
+                q_ref = _t_apply(ref[0], ref[1], ref[2], ll)
                 limits = (-_col(p.supply_voltage), _col(p.supply_voltage))
             else:
-                kp = np.asarray(self.controller.kp, dtype=float)
+                assert self.controller is not None  # __post_init__ sets the default
+                kp_modes = np.asarray(self.controller.kp, dtype=float)
                 ff = np.asarray(self.controller.feedforward, dtype=float)
-                kp = [cast(kp[..., j]) for j in range(3)]
+                kp = [cast(kp_modes[..., j]) for j in range(3)]
                 ffref = [cast(ff[..., j]) * ref[j] for j in range(3)]
 
         def voltages(u, v, w, q):
@@ -453,7 +455,7 @@ class MotorPlant(_PlantBase):
                 raw = [cast(out[..., j]) for j in range(3)]
             else:
                 if q is not None:  # mode twist seen by the encoders
-                    u, v, w = _tinv_apply(*q, ll)
+                    u, v, w = _tinv_apply(q[0], q[1], q[2], ll)
                 raw = _t_apply(
                     kp[0] * (ref[0] - u) + ffref[0],
                     kp[1] * (ref[1] - v) + ffref[1],
@@ -500,11 +502,11 @@ class MotorPlant(_PlantBase):
         sum_z = sum_w = 0.0
         for _ in range(n):
             volts = voltages(z.real, z.imag, w, None)
-            fu, fv, fw = _tt_apply(*volts, ll)
+            fu, fv, fw = _tt_apply(volts[0], volts[1], volts[2], ll)
             bz, bw = b_tr * _complex(fu, fv), b_rot * fw
             if self.coulomb:
                 tq = [_tanh(qj / smooth) for qj in _t_apply(z.real, z.imag, w, ll)]
-                cu, cv, cw = _tt_apply(*tq, ll)
+                cu, cv, cw = _tt_apply(tq[0], tq[1], tq[2], ll)
                 bz, bw = bz - fc_tr * _complex(cu, cv), bw - fc_rot * cw
             w_inf = bw / a_rot
             dw = w - w_inf
@@ -554,7 +556,7 @@ class MotorPlant(_PlantBase):
             us, vs, ws = u + h * w * v, v - h * w * u, w  # Coriolis, per unit mass
             b = [qs - tq for qs, tq in zip(q_star, _t_apply(us, vs, ws, ll), strict=True)]
             imp = _box_solve(b, diag, off, limit, self.contact_iterations)
-            fu, fv, fw = _tt_apply(*imp, ll)
+            fu, fv, fw = _tt_apply(imp[0], imp[1], imp[2], ll)
             un, vn, wn = us + inv_m * fu, vs + inv_m * fv, ws + inv_j * fw
             qn = [qs - pj / jw_eff for qs, pj in zip(q_star, imp, strict=True)]
             wm = 0.5 * (w + wn)

@@ -103,11 +103,12 @@ class DiscretePID:
         :meth:`PIDState.zeros` the derivative sees the step from a zero error.
         """
         e = np.asarray(error, dtype=float)
-        lo, hi = output_limits
+        lo, hi = (np.asarray(limit, dtype=float) for limit in output_limits)
         c_i, a_d, b_d = self.coefficients
         derivative = a_d * state.derivative + b_d * (e - state.error)
         candidate = state.integral + c_i * (e + state.error)
-        rest = feedforward + self.kp * e + derivative
+        kp = np.asarray(self.kp, dtype=float)
+        rest = np.asarray(feedforward, dtype=float) + kp * e + derivative
         unsat = rest + candidate
         increment = candidate - state.integral
         freeze = ((unsat > hi) & (increment > 0)) | ((unsat < lo) & (increment < 0))
@@ -160,7 +161,8 @@ class FirmwareController:
     def mode_voltages(self, twist_ref: ArrayLike, twist: ArrayLike) -> NDArray[np.float64]:
         """Mode voltages ``v`` with wheel voltages ``U = T v``; from body twists (no slip)."""
         ref = np.asarray(twist_ref, dtype=float)
-        return self.kp * (ref - twist) + self.feedforward * ref
+        kp, ff = np.asarray(self.kp, dtype=float), np.asarray(self.feedforward, dtype=float)
+        return kp * (ref - np.asarray(twist, dtype=float)) + ff * ref
 
     def voltages(
         self,
@@ -246,10 +248,11 @@ class FirmwareController:
         """Closed-loop ``(k, T)`` per mode of the linear sampled loop (no voltage limit)."""
         p = RobotinoParams() if params is None else params
         e_open, g = self._mode_poles(p, rate)
-        pole = e_open - (1.0 - e_open) * g * self.kp
+        kp, ff = np.asarray(self.kp, dtype=float), np.asarray(self.feedforward, dtype=float)
+        pole = e_open - (1.0 - e_open) * g * kp
         if np.any(pole <= 0) or np.any(pole >= 1):
             raise ValueError(
                 f"kp gives closed-loop poles {pole} outside (0, 1): no first-order response"
             )
-        k = (1.0 - e_open) * g * (self.kp + self.feedforward) / (1.0 - pole)
+        k = (1.0 - e_open) * g * (kp + ff) / (1.0 - pole)
         return k, -1.0 / (rate * np.log(pole))

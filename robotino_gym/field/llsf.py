@@ -105,7 +105,10 @@ class _FieldQueries:
     """Geometry queries shared by every field: needs ``side`` and ``obstacles``."""
 
     side: float
-    obstacles: tuple[Obstacle, ...]
+
+    @property
+    def obstacles(self) -> tuple[Obstacle, ...]:  # a field or a property of each subclass
+        raise NotImplementedError
 
     @cached_property
     def boxes(self) -> Boxes:

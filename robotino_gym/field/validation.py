@@ -164,7 +164,8 @@ def draw_validation_tracks(seed: int = VALIDATION_SEED, n: int = VALIDATION_COUN
         name = f"{task.start}_to_{task.goal}"
         if any(t.name == name for t in tracks):
             continue
-        track = Track(name, round_waypoints(task.path.waypoints), DEFAULT_V_MAX, DEFAULT_A_MAX)
+        waypoints = tuple(map(tuple, round_waypoints(task.path.waypoints).tolist()))
+        track = Track(name, waypoints, DEFAULT_V_MAX, DEFAULT_A_MAX)
         if keeps_clearance(track, default):
             tracks.append(track)
     return tracks

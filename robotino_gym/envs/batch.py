@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,6 +46,7 @@ from robotino_gym.model.plants import (
     TWIST,
     WHEEL_ANGLES,
     FirstOrderPlant,
+    MotorPlant,
     make_plant,
     randomise_plant,
 )
@@ -184,7 +185,7 @@ class BatchCore:
                 }
 
     @property
-    def time(self) -> NDArray[np.float64]:
+    def time(self) -> NDArray[np.floating]:
         """Simulated time of each robot's episode [s] (exact multiples of dt)."""
         return self.steps * self.config.dt
 
@@ -220,7 +221,7 @@ class BatchCore:
             if not self._pool_filled:
                 self._fill_pool()
         starts = np.zeros((idx.size, 3))
-        for n_i, i in enumerate(idx):
+        for n_i, i in enumerate(idx.tolist()):
             # per-robot draws, in a fixed order, from the robot's own generator
             rng = self.rngs[i]
             if self.task_pool:
@@ -366,7 +367,9 @@ class BatchCore:
                 error, heading_error, a, self.progress - progress_before, ended, arrived, duration
             )
         else:
-            steps_left, step_cost = 0.0, 0.0  # the forfeit's factors, needed on failing steps
+            # the forfeit's factors, needed on failing steps
+            steps_left: float | NDArray = 0.0
+            step_cost: float | NDArray = 0.0
             if failed.any():
                 steps_left = self._steps_left()
                 step_cost = core.step_cost_bound(self.weights, cfg.max_deviation, dt / duration)
@@ -440,12 +443,12 @@ class BatchCore:
         return terms
 
     def _plant_step(self, applied: NDArray, dt: float) -> NDArray:
-        voltage = self.config.action == "voltage"
+        voltage = self.config.action == "voltage"  # the config allows it with the motor plant only
         if self.n == 1:  # one robot: the plants' scalar fast path
             plant = self._env_plants[0]
-            fn = plant.step_voltage if voltage else plant.step
+            fn = cast(MotorPlant, plant).step_voltage if voltage else plant.step
             return fn(self.state[0], applied[0], dt)[None]
-        fn = self.plant.step_voltage if voltage else self.plant.step
+        fn = cast(MotorPlant, self.plant).step_voltage if voltage else self.plant.step
         return fn(self.state, applied, dt)
 
     def _plant_input(self, a: NDArray) -> tuple[NDArray, NDArray | float]:

@@ -340,7 +340,7 @@ def resolve_disturbances(config: EnvConfig) -> Disturbances:
         value = getattr(config, name)
         if value is not None:
             changes[name] = value
-    d = dataclasses.replace(base, **changes)
+    d: Any = dataclasses.replace(base, **changes)  # holds the raw overrides until checked below
     _in_range("param_spread", d.param_spread, 0.0, 0.5)
     _in_range("odometry_scale_error", d.odometry_scale_error, 0.0, 0.2)
     if not _is_int(d.latency_steps) or not 0 <= d.latency_steps <= 10:

@@ -168,7 +168,7 @@ def step_cost_bound(
     costs it avoids are at most this bound, and the success and progress terms it gives up are
     not negative.
     """
-    bounds = {
+    bounds: dict[str, float | NDArray[np.float64]] = {
         "tracking": max_deviation / POSITION_SCALE,
         "heading": np.pi / HEADING_SCALE,
         "action_rate": 4.0,
@@ -230,7 +230,7 @@ def bounded_step_max(weights: dict[str, float]) -> float:
 
 def total_reward(terms: dict[str, NDArray], weights: dict[str, float]) -> NDArray[np.float64]:
     """Weighted sum of reward terms."""
-    total = 0.0
+    total: float | NDArray[np.float64] = 0.0
     for name, value in terms.items():
         total = total + weights[name] * value
     return np.asarray(total, dtype=float)

@@ -78,7 +78,7 @@ class FieldRenderer:
             from matplotlib.figure import Figure
 
             self.fig = Figure(figsize=(size_px / 100, size_px / 100), dpi=100)
-            FigureCanvasAgg(self.fig)
+            self._canvas = FigureCanvasAgg(self.fig)
             self._plt = None
         else:
             import matplotlib.pyplot as plt
@@ -141,9 +141,9 @@ class FieldRenderer:
             f"t = {frame['time']:.2f} s\ntracking error = {1e3 * frame['tracking_error']:.1f} mm\n"
             f"path deviation = {1e3 * frame['path_deviation']:.1f} mm"
         )
-        if self.mode == "rgb_array":
-            self.fig.canvas.draw()
-            return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+        if self._plt is None:  # rgb_array
+            self._canvas.draw()
+            return np.asarray(self._canvas.buffer_rgba())[..., :3].copy()
         self.fig.canvas.draw_idle()
         self._plt.pause(1.0 / self.fps)
         return None

@@ -27,7 +27,7 @@ class RobotinoEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     the vector environment share every line of the episode logic.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {
+    metadata: dict[str, Any] = {  # noqa: RUF012 - typed as gymnasium declares it, per instance
         "render_modes": ["human", "rgb_array"],
         "render_fps": 25,
     }
@@ -132,10 +132,12 @@ class RobotinoEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def _render_frame(self) -> dict[str, Any]:
         c = self.core
+        episode = self.episode
+        assert episode is not None, "render() needs a reset() first"
         info = c.info(0)
         return {
-            "field": self.episode.field,
-            "path": self.episode.path,
+            "field": episode.field,
+            "path": episode.path,
             "pose": info["pose"],
             "reference": info["pose_reference"],
             "trail": np.array(self._trail),

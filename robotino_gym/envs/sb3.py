@@ -28,7 +28,7 @@ def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwar
         raise ValueError(f"env_id must be one of {short}, got {env_id!r}")
     task, version = name.split("-")
     kwargs = {**VERSION_KWARGS[version], **kwargs}
-    vec_env_cls = require("stable_baselines3.common.vec_env").VecEnv
+    vec_env_cls: Any = require("stable_baselines3.common.vec_env").VecEnv
 
     class RobotinoSB3VecEnv(vec_env_cls):
         """SB3 view of a :class:`~robotino_gym.envs.vector.RobotinoVectorEnv`."""

@@ -26,7 +26,7 @@ PATH_SPACING = 0.02
 
 
 def hermite(
-    p0: NDArray, m0: NDArray, p1: NDArray, m1: NDArray, u: NDArray, h: NDArray
+    p0: NDArray, m0: NDArray, p1: NDArray, m1: NDArray, u: NDArray, h: float | NDArray
 ) -> tuple[NDArray, NDArray]:
     """Cubic Hermite interpolation and its derivative.
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -29,7 +29,9 @@ from robotino_gym.trajectory import (
     ReferenceTrajectory,
     SinoidProfile,
     SplinePath,
+    VelocityProfile,
 )
+from robotino_gym.trajectory.spline import Reparam
 
 #: Path speed and acceleration of planned LLSF tasks when the config gives none (thesis 6.2).
 DEFAULT_V_MAX = 0.5  # [m/s]
@@ -72,13 +74,14 @@ def make_reference(
         raise ValueError(
             f"a_lat_max is a setting of profile='curvature' only, got profile={profile!r}"
         )
-    path = SplinePath(waypoints, reparam=reparam)
+    path = SplinePath(waypoints, reparam=cast(Reparam, reparam))  # SplinePath checks the value
+    prof: VelocityProfile
     if profile == "sinoid":
         prof = SinoidProfile(path.length, v_max, a_max)
     elif profile == "ramp":
         prof = RampProfile(path.length, v_max, a_max)
     elif profile == "curvature":
-        lateral = {} if a_lat_max is None else {"a_lat_max": a_lat_max}
+        lateral: dict[str, Any] = {} if a_lat_max is None else {"a_lat_max": a_lat_max}
         prof = CurvatureLimitedProfile(path, v_max, a_max, **lateral)
     else:
         raise ValueError(f"profile must be one of ['sinoid', 'ramp', 'curvature'], got {profile!r}")

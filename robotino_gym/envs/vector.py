@@ -55,7 +55,7 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         supported).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {
+    metadata: dict[str, Any] = {  # noqa: RUF012 - typed as gymnasium declares it, per instance
         "autoreset_mode": AutoresetMode.SAME_STEP,
         "render_modes": [],
     }

@@ -200,8 +200,9 @@ TARGETS = (
 
 
 # ---------------------------------------------------------------------- timing helpers
-def _box_actions(space: gym.spaces.Box, count: int, rng: np.random.Generator) -> np.ndarray:
+def _box_actions(space: gym.Space, count: int, rng: np.random.Generator) -> np.ndarray:
     """``count`` actions drawn uniformly in ``space``."""
+    assert isinstance(space, gym.spaces.Box), space
     return rng.uniform(space.low, space.high, (count, *space.shape)).astype(space.dtype)
 
 
@@ -278,6 +279,7 @@ def measure_single(budget: Budget, rng: np.random.Generator) -> dict[str, Any]:
     cartpole.reset(seed=0)
     cartpole.action_space.seed(0)
     actions = list(_box_actions(env.action_space, 4096, rng))
+    assert isinstance(cartpole.action_space, gym.spaces.Discrete)
     cp_actions = rng.integers(0, cartpole.action_space.n, 4096).tolist()
     samples: dict[str, list[float]] = {
         k: []
@@ -318,7 +320,7 @@ def measure_single(budget: Budget, rng: np.random.Generator) -> dict[str, Any]:
         plan_task.Args(
             tasks=budget.plan_tasks,
             warmup=min(20, budget.plan_tasks),
-            random_facings=reset_env.unwrapped.config.randomize_facings,
+            random_facings=reset_env.get_wrapper_attr("config").randomize_facings,
         )
     )
     for e in (env, cartpole, reset_env):
@@ -337,7 +339,7 @@ def measure_single(budget: Budget, rng: np.random.Generator) -> dict[str, Any]:
 
 def measure_batch(budget: Budget, rng: np.random.Generator) -> dict[str, Any]:
     """Native batch env vs sync-vector CartPole at each N; the motor plant at N = 4096."""
-    kwargs = {} if budget.task_pool is None else {"task_pool": budget.task_pool}
+    kwargs: dict[str, Any] = {} if budget.task_pool is None else {"task_pool": budget.task_pool}
     ours: dict[str, list[float]] = {}
     cart: dict[str, list[float]] = {}
     motor: list[float] = []
@@ -390,7 +392,7 @@ def measure_ppo(budget: Budget) -> dict[str, Any]:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     b = budget
-    settings = dict(
+    settings: dict[str, Any] = dict(
         n_steps=b.ppo_n_steps,
         batch_size=b.ppo_batch_size,
         n_epochs=b.ppo_n_epochs,
@@ -471,7 +473,7 @@ def rss_child(n: int, steps: int, task_pool: int) -> dict[str, float]:
         import resource
 
         baseline = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    kwargs = {} if task_pool < 0 else {"task_pool": task_pool}
+    kwargs: dict[str, Any] = {} if task_pool < 0 else {"task_pool": task_pool}
     envs = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
     envs.reset(seed=0)
     actions = _box_actions(envs.action_space, 8, np.random.default_rng(0))

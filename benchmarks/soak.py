@@ -209,7 +209,9 @@ class _Runner:
             case.env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs
         )
         self.rng = np.random.default_rng(seed)
-        self.bound = float(np.max(self.envs.single_observation_space.high))
+        space = self.envs.single_observation_space
+        assert isinstance(space, gym.spaces.Box), space
+        self.bound = float(np.max(space.high))
         obs, _ = self.envs.reset(seed=seed)
         if not np.all(np.isfinite(obs)):
             self.report.failure = "non-finite observation after reset"
@@ -219,6 +221,7 @@ class _Runner:
         if r.failure:
             return
         shape = self.envs.action_space.shape
+        assert shape is not None
         start = time.perf_counter()
         try:
             for _ in range(steps):

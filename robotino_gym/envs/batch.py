@@ -308,7 +308,7 @@ class BatchCore:
         if self.n == 1:
             self.plant = self._env_plants[0]
             return
-        arrays = {k: v.copy() for k, v in self._rand_arrays.items()}
+        arrays: dict[str, Any] = {k: v.copy() for k, v in self._rand_arrays.items()}
         if isinstance(self.nominal_plant, FirstOrderPlant):
             self.plant = dataclasses.replace(self.nominal_plant, **arrays)
         else:

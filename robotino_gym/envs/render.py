@@ -251,6 +251,7 @@ class FieldRenderer:
             for artist in self.moving:
                 (artist.axes or self.fig).draw_artist(artist)
             return np.asarray(self._agg.buffer_rgba())[..., :3].copy()
+        assert self._plt is not None  # "human": pyplot's window
         self.fig.canvas.draw_idle()
         self._plt.pause(1.0 / self.fps)
         return None

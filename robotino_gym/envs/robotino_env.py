@@ -134,10 +134,12 @@ class RobotinoEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def _render_frame(self) -> dict[str, Any]:
         c = self.core
+        episode = self.episode
+        assert episode is not None, "render() needs a reset() first"
         info = c.info(0)
         return {
-            "field": self.episode.field,
-            "path": self.episode.path,
+            "field": episode.field,
+            "path": episode.path,
             "pose": info["pose"],
             "reference": info["pose_reference"],
             "trail": np.array(self._trail),

@@ -57,6 +57,7 @@ import json
 import logging
 import multiprocessing
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -93,7 +94,11 @@ EVAL_LOG = "evaluations.jsonl"
 FINAL_MODEL = "final/model.zip"
 #: Study user attribute holding the sweep's settings (written once the trials are enqueued).
 SETTINGS_ATTR = "sweep"
-#: Choices of the PPO search space, ``{"low", "high", "log"}`` for a float range (rl_zoo3's).
+#: The PPO search space (after rl_zoo3's): a list of choices, or ``{"low", "high", "log"}`` for
+#: a float range. learning_rate is the initial value (a ``lin_`` schedule in the config stays
+#: linear); batch_size is capped at one rollout (n_steps x n_envs); net_arch names the hidden
+#: layers of the policy and value networks (:data:`NET_ARCH`), which with log_std_init replace the
+#: config's policy_kwargs (its activation kept); n_envs is the number of training robots.
 PPO_SPACE: dict[str, Any] = {
     "learning_rate": {"low": 1e-5, "high": 3e-3, "log": True},
     "n_steps": [16, 32, 64, 128, 256, 512],
@@ -108,18 +113,6 @@ PPO_SPACE: dict[str, Any] = {
 }
 #: Hidden layers of the policy and value networks per ``net_arch`` choice.
 NET_ARCH = {"tiny": [32, 32], "small": [64, 64], "medium": [256, 256]}
-PARAM_DOCS = {
-    "learning_rate": "initial learning rate (the config's schedule shape: lin_ decays to 0)",
-    "n_steps": "rollout steps per env",
-    "batch_size": "minibatch size (at most n_steps x n_envs)",
-    "gamma": "discount",
-    "gae_lambda": "GAE lambda",
-    "clip_range": "PPO clip range",
-    "ent_coef": "entropy coefficient",
-    "net_arch": "hidden layers of the pi and vf networks: tiny 32x32, small 64x64, medium 256x256",
-    "log_std_init": "initial log std of the Gaussian policy",
-    "n_envs": "training envs (robots of the native batch env)",
-}
 
 
 # ============================================================================ arguments
@@ -194,7 +187,7 @@ def _add_options(group: Any, cls: type, skip: Sequence[str], dest_prefix: str = 
         if hint is dict:
             options["type"] = _json_object
         elif hint is bool:
-            options["action"] = argparse.BooleanOptionalAction
+            options["action"] = "store_true"
         elif get_origin(hint) is list:
             options.update(type=get_args(hint)[0], nargs="+")
         else:
@@ -415,11 +408,16 @@ def hyperparams_of(
     if "batch_size" in params:  # powers of two: a factor of the rollout unless larger than it
         hp["batch_size"] = min(int(params["batch_size"]), n_steps * n_envs)
     if "net_arch" in params or "log_std_init" in params:
+        # the config's log_std_init and activation unless searched (SB3's defaults without)
+        text = str(hp.get("policy_kwargs", cfg.hyperparams.get("policy_kwargs", "")))
+        found = re.search(r"log_std_init=(-?[0-9.eE+-]+)", text)
+        log_std = float(params.get("log_std_init", found.group(1) if found else 0.0))
+        found = re.search(r"activation_fn=([\w.]+)", text)
+        activation = found.group(1) if found else "nn.Tanh"
         layers = NET_ARCH[params.get("net_arch", "small")]
-        log_std = float(params.get("log_std_init", 0.0))
         hp["policy_kwargs"] = (
             f"dict(log_std_init={log_std:.4g}, net_arch=dict(pi={layers}, vf={layers}), "
-            "activation_fn=nn.Tanh)"
+            f"activation_fn={activation})"
         )
     return hp
 
@@ -743,7 +741,9 @@ def _claim(study: Any, sweep: Sweep) -> Any | None:
         trials = study.get_trials(deepcopy=False)
         retried = {n for t in trials for n in t.system_attrs.get("retry_history", [])}
         if len(trials) - len(retried) < sweep.optimize:
-            return study.ask()
+            with warnings.catch_warnings():  # this loop runs the heartbeat Study.optimize would
+                warnings.filterwarnings("ignore", "Heartbeat of storage", UserWarning)
+                return study.ask()
     return None
 
 

@@ -88,13 +88,20 @@ def _sweep(argv: list[str], timeout: float = 300) -> subprocess.CompletedProcess
     )
 
 
-def _study(storage: str, study: str) -> optuna.Study:
-    return optuna.load_study(study_name=study, storage=open_storage(storage, 1, 4, 3))
+def _trials(storage: str, study: str, **kwargs: object) -> list[optuna.trial.FrozenTrial]:
+    """The trials of ``study``, read with a connection closed again (a database's)."""
+    opened = open_storage(storage, 1, 4, 3)
+    try:
+        return optuna.load_study(study_name=study, storage=opened).get_trials(**kwargs)
+    finally:
+        if isinstance(opened, optuna.storages.RDBStorage):
+            opened.remove_session()
+            opened.engine.dispose()
 
 
 def _check_grid_sweep(run_dir: Path, storage: str, study: str, report: Path) -> None:
     """Every grid point ran exactly once as one complete run, and sweep.json says so."""
-    trials = _study(storage, study).get_trials()
+    trials = _trials(storage, study)
     expected = sw.grid_points(GRID, SEEDS)
     assert len(trials) == len(expected) == 4
     assert all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
@@ -219,13 +226,13 @@ def test_a_study_refuses_other_settings_and_enqueues_once(
     args = sw.parse_args([*argv, *grid])
     sw.create_or_join(args, sw.Sweep.from_args(args))
     sw.create_or_join(args, sw.Sweep.from_args(args))  # another machine joins
-    study = _study(str(tmp_path / "optuna.journal"), "s")
-    assert [t.system_attrs["fixed_params"] for t in study.trials] == sw.grid_points(GRID, [0, 1])
-    assert all(t.state == optuna.trial.TrialState.WAITING for t in study.trials)
+    trials = _trials(str(tmp_path / "optuna.journal"), "s")
+    assert [t.system_attrs["fixed_params"] for t in trials] == sw.grid_points(GRID, [0, 1])
+    assert all(t.state == optuna.trial.TrialState.WAITING for t in trials)
     other = sw.parse_args([*argv, "--seeds", "0", "1", "2", "--grid", json.dumps(GRID)])
     with pytest.raises(ValueError, match=r"created with other settings .*seeds"):
         sw.create_or_join(other, sw.Sweep.from_args(other))
-    assert len(study.trials) == 4
+    assert len(_trials(str(tmp_path / "optuna.journal"), "s")) == 4
 
 
 def test_printed_command_joins_the_same_study(tmp_path: Path) -> None:
@@ -340,7 +347,7 @@ def test_a_killed_worker_s_trial_is_retried_from_its_checkpoint(
             time.sleep(0.5)
             if not Path(storage).is_file():
                 continue
-            for t in _study(storage, "fault").get_trials(states=(optuna.trial.TrialState.RUNNING,)):
+            for t in _trials(storage, "fault", states=(optuna.trial.TrialState.RUNNING,)):
                 trial_dir = run_dir / t.user_attrs.get("trial_dir", "-")
                 checkpoints = list(trial_dir.glob("*/checkpoints/rl_model_*_steps.zip"))
                 if "pid" in t.user_attrs and checkpoints:
@@ -353,7 +360,7 @@ def test_a_killed_worker_s_trial_is_retried_from_its_checkpoint(
         if launcher.poll() is None:
             launcher.kill()
     assert launcher.returncode == 1 and f"exited with {-signal.SIGKILL}" in out, out
-    trials = _study(storage, "fault").get_trials()
+    trials = _trials(storage, "fault")
     states = {t.number: t.state for t in trials}
     assert states[killed.number] == optuna.trial.TrialState.FAIL
     complete = [t for t in trials if t.state == optuna.trial.TrialState.COMPLETE]

@@ -30,6 +30,7 @@ import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from robotino_gym._optional import require
 
@@ -119,14 +120,29 @@ def open_storage(spec: str, heartbeat_interval: int, grace_period: int, max_retr
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         retry = optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=max_retry)
         if is_database(spec):
-            if spec.startswith("postgresql"):
-                require("psycopg")
+            return _database_storage(spec, heartbeat_interval, grace_period, retry)
+        Path(spec).parent.mkdir(parents=True, exist_ok=True)
+        return _heartbeat_journal_class()(spec, heartbeat_interval, grace_period, retry)
+
+
+def _database_storage(url: str, heartbeat_interval: int, grace_period: int, retry: Any) -> Any:
+    optuna = require("optuna")
+    sqlalchemy_exc = require("sqlalchemy.exc")
+    if url.startswith("postgresql"):
+        require("psycopg")
+    for attempt in range(3):
+        try:
             return optuna.storages.RDBStorage(
-                database_url(spec),
+                database_url(url),
                 engine_kwargs={"pool_pre_ping": True},
                 heartbeat_interval=heartbeat_interval,
                 grace_period=grace_period,
                 heartbeat_stale_trial_callback=retry,
             )
-        Path(spec).parent.mkdir(parents=True, exist_ok=True)
-        return _heartbeat_journal_class()(spec, heartbeat_interval, grace_period, retry)
+        except (sqlalchemy_exc.IntegrityError, sqlalchemy_exc.ProgrammingError):
+            # workers starting together on an empty database: another one created Optuna's
+            # tables (or their types) between this one's check and its CREATE
+            if attempt == 2:
+                raise
+            time.sleep(1.0)
+    raise AssertionError("unreachable")

@@ -15,6 +15,8 @@ _EXTRA_OF = {
     "rich": "train",
     "yaml": "train",
     "optuna": "tune",
+    "psycopg": "sweep",
+    "sqlalchemy": "sweep",
 }
 
 

@@ -8,6 +8,7 @@ import glob
 import json
 import os
 import pwd
+import re
 import shutil
 import signal
 import socket
@@ -251,20 +252,17 @@ def test_two_workers_complete_a_grid_on_the_journal_file(
     run_dir = tmp_path / "sweep"
     argv = [
         *_options(tiny_config, short_track_file),
-        *["--run-dir", str(run_dir), "--study", "grid", "--workers", "2"],
+        *["--run-dir", str(run_dir), "--study", "grid"],
         *["--seeds", "0", "1", "--grid", json.dumps(GRID)],
     ]
-    done = _sweep(argv)
+    done = _sweep([*argv, "--workers", "2"])
     assert done.returncode == 0, done.stdout + done.stderr
     storage = str(run_dir / "optuna.journal")
     assert f"storage: {storage}\nstudy: grid" in done.stdout
-    assert {"[worker 0]", "[worker 1]"} <= {
-        w for w in ("[worker 0]", "[worker 1]") if w in done.stdout
-    }
+    pids = set(re.findall(r"worker \d, pid (\d+)\] trial \d complete", done.stdout))
+    assert len(pids) == 2  # both workers trained
     # a late worker finds nothing left to train
-    late = [a for a in argv if a != "--workers"]
-    late.remove("2")
-    assert sw.main(late) == 0
+    assert sw.main(argv) == 0
     assert "started" not in capsys.readouterr().out
     assert sw.main(["--report", "--run-dir", str(run_dir), "--study", "grid"]) == 0
     _check_grid_sweep(run_dir, storage, "grid", run_dir)

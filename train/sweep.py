@@ -774,9 +774,10 @@ def work(args: Args, sweep: Sweep, worker: int) -> None:
             return
         trial.set_user_attr("host", host)
         trial.set_user_attr("pid", os.getpid())
+        name = f"{host} worker {worker}, pid {os.getpid()}"
         retry_of = storage.get_trial(trial._trial_id).system_attrs.get("failed_trial")
         again = "" if retry_of is None else f" (retry of trial {retry_of})"
-        print(f"[worker {worker}] trial {trial.number}{again} started", flush=True)
+        print(f"[{name}] trial {trial.number}{again} started", flush=True)
         value, error = None, None
         with _Heartbeat(storage, trial._trial_id, args.heartbeat_interval):
             try:
@@ -789,13 +790,13 @@ def work(args: Args, sweep: Sweep, worker: int) -> None:
                 trial.set_user_attr("error", error)
         if error is not None:
             study.tell(trial, state=state.FAIL)
-            print(f"[worker {worker}] trial {trial.number} failed: {error}", flush=True)
+            print(f"[{name}] trial {trial.number} failed: {error}", flush=True)
         elif value is None:
             study.tell(trial, state=state.PRUNED)
-            print(f"[worker {worker}] trial {trial.number} pruned", flush=True)
+            print(f"[{name}] trial {trial.number} pruned", flush=True)
         else:
             study.tell(trial, value)
-            print(f"[worker {worker}] trial {trial.number} complete: {value:.4g}", flush=True)
+            print(f"[{name}] trial {trial.number} complete: {value:.4g}", flush=True)
 
 
 def _die_with_parent() -> None:

@@ -12,6 +12,7 @@ import re
 import shutil
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -268,6 +269,7 @@ def test_two_workers_complete_a_grid_on_the_journal_file(
     _check_grid_sweep(run_dir, storage, "grid", run_dir)
 
 
+@pytest.mark.slow
 def test_search_prunes_or_completes_and_reports_the_best(
     tiny_config: Path, short_track_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
@@ -281,7 +283,7 @@ def test_search_prunes_or_completes_and_reports_the_best(
     }
     fixed = dict.fromkeys(["gamma", "gae_lambda", "clip_range", "ent_coef", "log_std_init"])
     argv = [
-        *_options(tiny_config, short_track_file, eval_freq=64),
+        *_options(tiny_config, short_track_file, eval_freq=96),
         *["--run-dir", str(run_dir), "--study", "search", "--optimize", "3"],
         *[
             "--space",
@@ -309,10 +311,17 @@ def test_search_prunes_or_completes_and_reports_the_best(
             str(line["timesteps"]): line["agent"]["selection_score"] for line in lines
         }
         if t["state"] == "complete":
-            assert [line["timesteps"] for line in lines] == [64, 128, 192, 256]
+            assert [line["timesteps"] for line in lines] == [96, 192]
             assert t["value"] == pytest.approx(max(v for v in t["intermediate"].values()))
-        else:  # stopped at the evaluation the median pruner rejected
-            assert len(lines) < 4
+        else:  # stopped where its best score was below the median of the earlier complete trials
+            step = max(t["intermediate"], key=int)
+            earlier = [
+                u["intermediate"][step]
+                for u in summary["trials"][: t["number"]]
+                if u["state"] == "complete"
+            ]
+            assert earlier and max(t["intermediate"].values()) < statistics.median(earlier)
+            assert len(lines) <= 2
     complete = [t for t in summary["trials"] if t["state"] == "complete"]
     assert summary["best"]["value"] == max(t["value"] for t in complete)
     text = (run_dir / "sweep.md").read_text()

@@ -832,7 +832,12 @@ def run_workers(args: Args, sweep: Sweep) -> int:
         p.start()
     failed = 0
     for i, p in enumerate(procs):
-        p.join()
+        try:
+            p.join()
+        except KeyboardInterrupt:  # Ctrl-C reached the workers too: let them write checkpoints
+            for q in procs:
+                q.join()
+            raise
         if p.exitcode != 0:
             failed += 1
             print(f"worker {i} (pid {p.pid}) exited with {p.exitcode}", flush=True)
@@ -1024,4 +1029,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:
+        print("interrupted: running trials are retried after the grace period", file=sys.stderr)
+        sys.exit(130)

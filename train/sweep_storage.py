@@ -5,12 +5,13 @@
 * a path (the default, ``{run_dir}/optuna.journal``): Optuna's journal file storage,
   :class:`optuna.storages.JournalStorage` over
   :class:`~optuna.storages.journal.JournalFileBackend`. Every operation is appended to the file
-  as one line under a file lock, and each process replays the log to its own copy of the study,
-  so any number of worker processes on the machine share it safely; a lock left by a killed
-  process is broken after 30 s. SQLite was the other embedded choice: it takes one writer at a
-  time and a waiting writer fails with ``database is locked`` once its timeout has passed, which
-  is why Optuna advises against it for parallel optimisation and wrote the journal storage for
-  it.
+  as one line under a file lock (a writer waits for it; a lock left by a killed process is broken
+  after 30 s), and each process replays the log to its own copy of the study, so a waiting trial
+  goes to exactly one of any number of local worker processes. SQLite was the other embedded
+  choice. Optuna's database storage hands a waiting trial to one worker with a row lock
+  (``SELECT ... FOR UPDATE``), which SQLite does not have, so two workers can take the same
+  enqueued trial (optuna#4002: enqueued trials are not safe on SQLite in parallel); and a writer
+  that waits past SQLite's busy timeout fails with ``database is locked``.
 * a database URL (``postgresql://user@host/db``, also ``mysql://`` or ``sqlite:///``):
   :class:`optuna.storages.RDBStorage`, for workers on many machines. ``postgresql://`` is read
   as ``postgresql+psycopg://`` (psycopg 3, the ``sweep`` extra).

@@ -153,7 +153,7 @@ class Args:
     workers: int = 1
     """Worker processes started here."""
     threads: int = 1
-    """Torch threads per worker."""
+    """Torch threads per worker (and OpenMP / Numba threads of the worker processes)."""
     heartbeat_interval: int = 60
     """Seconds between a running trial's heartbeats."""
     grace_period: int = 180
@@ -822,7 +822,8 @@ def run_workers(args: Args, sweep: Sweep) -> int:
     if args.workers == 1:
         work(args, sweep, 0)
         return 0
-    os.environ["OMP_NUM_THREADS"] = str(args.threads)  # read by the workers' torch at import
+    for name in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS"):  # read by the workers at import
+        os.environ[name] = str(args.threads)
     context = multiprocessing.get_context("spawn")
     procs = [
         context.Process(target=_worker_main, args=(args, sweep, i), name=f"worker {i}")

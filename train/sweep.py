@@ -488,9 +488,9 @@ class Sweep:
     def trial_runs(self, trial: Any) -> tuple[dict[str, Any], list[int]]:
         """The trial's option overrides and seeds, from its (enqueued or sampled) parameters."""
         if self.mode == "grid":
-            overrides = {k: _suggest(trial, k, v) for k, v in self.grid.items()}
+            point = {k: _suggest(trial, k, v) for k, v in self.grid.items()}
             seed = int(trial.suggest_categorical("seed", list(self.seeds)))
-            return overrides, [seed]
+            return point, [seed]
         ppo = {k: _suggest(trial, k, v) for k, v in self.space.items()}
         env = {k: _suggest(trial, k, v) for k, v in self.env_space.items()}
         overrides: dict[str, Any] = {

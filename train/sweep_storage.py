@@ -33,6 +33,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import optuna
+
+# BaseHeartbeat is the interface of Optuna's heartbeat thread and fail_stale_trials; it is public
+# only through this module
+from optuna.storages._heartbeat import BaseHeartbeat
+from optuna.storages.journal import JournalFileBackend
+
 from robotino_gym._optional import require
 
 #: System attribute of a running trial holding its last heartbeat (Unix time [s]).
@@ -54,58 +61,52 @@ def database_url(url: str) -> str:
     return url
 
 
-def _heartbeat_journal_class() -> type:
-    optuna = require("optuna")
-    # BaseHeartbeat is the interface Optuna's fail_stale_trials and heartbeat thread use; it is
-    # public only through optuna.storages._heartbeat.
-    from optuna.storages._heartbeat import BaseHeartbeat
+class HeartbeatJournalStorage(optuna.storages.JournalStorage, BaseHeartbeat):
+    """Optuna's journal file storage with the heartbeat of its database storage.
 
-    running = optuna.trial.TrialState.RUNNING
+    A running trial is stale once ``grace_period`` seconds have passed since its last
+    heartbeat (or, before the first, since it started). The heartbeat's clock is the
+    machine's: a journal file is for workers on one machine.
+    """
 
-    class HeartbeatJournalStorage(optuna.storages.JournalStorage, BaseHeartbeat):
-        """Optuna's journal file storage with the heartbeat of its database storage.
+    def __init__(
+        self,
+        path: str,
+        heartbeat_interval: int,
+        grace_period: int,
+        stale_trial_callback: Callable | None = None,
+    ) -> None:
+        super().__init__(JournalFileBackend(path))
+        self._heartbeat_interval = heartbeat_interval
+        self._grace_period = grace_period
+        self._stale_trial_callback = stale_trial_callback
 
-        A running trial is stale once ``grace_period`` seconds have passed since its last
-        heartbeat (or, before the first, since it started). The heartbeat's clock is the
-        machine's: a journal file is for workers on one machine.
-        """
+    def record_heartbeat(self, trial_id: int) -> None:
+        self.set_trial_system_attr(trial_id, HEARTBEAT_ATTR, time.time())
 
-        def __init__(
-            self,
-            path: str,
-            heartbeat_interval: int,
-            grace_period: int,
-            stale_trial_callback: Callable | None = None,
-        ) -> None:
-            super().__init__(optuna.storages.journal.JournalFileBackend(path))
-            self._heartbeat_interval = heartbeat_interval
-            self._grace_period = grace_period
-            self._stale_trial_callback = stale_trial_callback
+    def _get_stale_trial_ids(self, study_id: int) -> list[int]:
+        now = time.time()
+        stale = []
+        for trial in self.get_all_trials(
+            study_id, deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)
+        ):
+            # a retried trial carries its predecessor's heartbeat: count from its start
+            started = trial.datetime_start.timestamp() if trial.datetime_start else 0.0
+            last = max(float(trial.system_attrs.get(HEARTBEAT_ATTR, 0.0)), started)
+            if now - last > self._grace_period:
+                stale.append(trial._trial_id)
+        return stale
 
-        def record_heartbeat(self, trial_id: int) -> None:
-            self.set_trial_system_attr(trial_id, HEARTBEAT_ATTR, time.time())
+    def get_heartbeat_interval(self) -> int:
+        return self._heartbeat_interval
 
-        def _get_stale_trial_ids(self, study_id: int) -> list[int]:
-            now = time.time()
-            stale = []
-            for trial in self.get_all_trials(study_id, deepcopy=False, states=(running,)):
-                # a retried trial carries its predecessor's heartbeat: count from its start
-                started = trial.datetime_start.timestamp() if trial.datetime_start else 0.0
-                last = max(float(trial.system_attrs.get(HEARTBEAT_ATTR, 0.0)), started)
-                if now - last > self._grace_period:
-                    stale.append(trial._trial_id)
-            return stale
-
-        def get_heartbeat_interval(self) -> int:
-            return self._heartbeat_interval
-
-        def get_heartbeat_stale_trial_callback(self) -> Callable | None:
-            return self._stale_trial_callback
-
-    return HeartbeatJournalStorage
+    def get_heartbeat_stale_trial_callback(self) -> Callable | None:
+        return self._stale_trial_callback
 
 
-def open_storage(spec: str, heartbeat_interval: int, grace_period: int, max_retry: int) -> object:
+def open_storage(
+    spec: str, heartbeat_interval: int, grace_period: int, max_retry: int
+) -> optuna.storages.BaseStorage:
     """The Optuna storage ``spec`` names (see the module docstring), with heartbeats every
     ``heartbeat_interval`` s, stale trials failed after ``grace_period`` s and retried up to
     ``max_retry`` times."""
@@ -116,18 +117,16 @@ def open_storage(spec: str, heartbeat_interval: int, grace_period: int, max_retr
         )
     if max_retry < 0:
         raise ValueError(f"max_retry must be an int >= 0, got {max_retry!r}")
-    optuna = require("optuna")
     with warnings.catch_warnings():  # the heartbeat is experimental in Optuna 5
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         retry = optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=max_retry)
         if is_database(spec):
             return _database_storage(spec, heartbeat_interval, grace_period, retry)
         Path(spec).parent.mkdir(parents=True, exist_ok=True)
-        return _heartbeat_journal_class()(spec, heartbeat_interval, grace_period, retry)
+        return HeartbeatJournalStorage(spec, heartbeat_interval, grace_period, retry)
 
 
 def _database_storage(url: str, heartbeat_interval: int, grace_period: int, retry: Any) -> Any:
-    optuna = require("optuna")
     sqlalchemy_exc = require("sqlalchemy.exc")
     if url.startswith("postgresql"):
         require("psycopg")

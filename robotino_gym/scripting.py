@@ -104,12 +104,9 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
 
 def build_parser(cls: type, prog: str, description: str | None = None) -> argparse.ArgumentParser:
-    """An argparse parser with one ``--option`` per field of the dataclass ``cls``.
+    """An argparse parser with one ``--option`` per field of the dataclass ``cls``
+    (:func:`add_dataclass_options`), the class docstring as its description.
 
-    The field's docstring is the help, its type the argument type: ``bool`` a switch (``--x``
-    / ``--no-x``; ``--x`` alone for fields named ``no_*``), ``dict`` a JSON object, ``list[T]``
-    one or more values (``{"repeat": True}`` in the metadata: the option given once per value),
-    ``X | None`` an ``X``. ``choices`` and ``required`` in a field's metadata pass on to argparse.
     Abbreviated options are refused (``allow_abbrev=False``): ``--track`` is not ``--tracks``.
     """
     parser = argparse.ArgumentParser(
@@ -118,9 +115,30 @@ def build_parser(cls: type, prog: str, description: str | None = None) -> argpar
         formatter_class=HelpFormatter,
         allow_abbrev=False,
     )
+    add_dataclass_options(parser, cls)
+    return parser
+
+
+def add_dataclass_options(
+    group: argparse.ArgumentParser | argparse._ArgumentGroup,
+    cls: type,
+    skip: Sequence[str] = (),
+    dest_prefix: str = "",
+) -> None:
+    """One ``--option`` per field of the dataclass ``cls`` on a parser or argument group.
+
+    The field's docstring is the help, its type the argument type: ``bool`` a switch (``--x``
+    / ``--no-x``; ``--x`` alone for fields named ``no_*``), ``dict`` a JSON object, ``list[T]``
+    one or more values (``{"repeat": True}`` in the metadata: the option given once per value),
+    ``X | None`` an ``X``. ``choices`` and ``required`` in a field's metadata pass on to argparse;
+    fields named in ``skip`` or with ``{"cli": False}`` in their metadata get no option. Each
+    value is stored under ``dest_prefix + name``, so that two classes can share one parser.
+    """
     docs = field_docs(cls)
     hints = get_type_hints(cls)
     for f in dataclasses.fields(cls):
+        if f.name in skip or not f.metadata.get("cli", True):
+            continue
         hint = hints[f.name]
         if isinstance(hint, types.UnionType):  # X | None
             hint = next(t for t in get_args(hint) if t is not type(None))
@@ -141,11 +159,12 @@ def build_parser(cls: type, prog: str, description: str | None = None) -> argpar
             options["type"] = hint
         if "choices" in f.metadata:
             options["choices"] = f.metadata["choices"]
+        elif hint is not bool:
+            options["metavar"] = f.name.upper()
         if f.metadata.get("required"):
             options["required"] = True
             del options["default"]
-        parser.add_argument("--" + f.name.replace("_", "-"), dest=f.name, **options)
-    return parser
+        group.add_argument("--" + f.name.replace("_", "-"), dest=dest_prefix + f.name, **options)
 
 
 def parse_dataclass(cls: type[T], argv: Sequence[str] | None, parser: argparse.ArgumentParser) -> T:

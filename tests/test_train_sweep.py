@@ -143,11 +143,11 @@ def _check_grid_sweep(run_dir: Path, storage: str, study: str, report: Path) -> 
 # ---------------------------------------------------------------------------- fast checks
 def test_help_documents_every_option() -> None:
     parser = sw.build_parser()
-    helps = {a.option_strings[-1]: a.help for a in parser._actions if a.option_strings}
+    helps = {a.option_strings[0]: a.help for a in parser._actions if a.option_strings}
     own = [f.name for f in dataclasses.fields(sw.Args) if f.metadata.get("cli", True)]
     training = [f.name for f in dataclasses.fields(TrainArgs) if f.name not in sw.OWN_TRAIN_OPTIONS]
     expected = {"--" + name.replace("_", "-") for name in own + training}
-    assert set(helps) - {"--help"} == expected  # the sweep sets seed, run_dir, resume itself
+    assert set(helps) - {"-h"} == expected  # the sweep sets seed, run_dir, resume itself
     assert all(helps[option] for option in expected)
     assert "--heartbeat-interval" in parser.format_help()
 

@@ -1,4 +1,4 @@
-"""Sweeps of ``train.train`` runs on Optuna: seeds and configurations, or a PPO search.
+r"""Sweeps of ``train.train`` runs on Optuna: seeds and configurations, or a PPO search.
 
     # grid: every combination of the grid's values and the seeds is one trial, one run
     python -m train.sweep --study st_plain_realistic --env SplineTracking-v1 --seeds 0 1 2 \
@@ -65,22 +65,22 @@ import socket
 import sys
 import threading
 import time
-import types
 import warnings
 import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, get_args, get_origin, get_type_hints
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from baselines.evaluate import field_docs
 from robotino_gym._optional import require
 from robotino_gym.envs import EnvConfig
 from robotino_gym.envs.config import TASK_SOURCES
 from robotino_gym.io import atomic_write_json, atomic_write_text
+from robotino_gym.scripting import HelpFormatter, add_dataclass_options
+from train.run_folder import EVAL_LOG, FINAL_MODEL
 from train.sweep_storage import open_storage
 from train.train import Args as TrainArgs
 from train.train import RunConfig, latest_checkpoint, train
@@ -89,9 +89,6 @@ log = logging.getLogger("train.sweep")
 
 #: ``train.train`` options the sweep sets itself (each trial's seed and folder; --threads).
 OWN_TRAIN_OPTIONS = ("seed", "run_dir", "resume", "torch_threads", "progress_bar")
-#: Files of a run folder the sweep reads (``train.train``'s layout).
-EVAL_LOG = "evaluations.jsonl"
-FINAL_MODEL = "final/model.zip"
 #: Study user attribute holding the sweep's settings (written once the trials are enqueued).
 SETTINGS_ATTR = "sweep"
 #: The PPO search space (after rl_zoo3's): a list of choices, or ``{"low", "high", "log"}`` for
@@ -172,44 +169,6 @@ class Args:
     """The training options (train.train's Args fields, without those the sweep sets)."""
 
 
-def _add_options(group: Any, cls: type, skip: Sequence[str], dest_prefix: str = "") -> None:
-    """One ``--option`` per field of the dataclass ``cls``, its docstring as help."""
-    docs = field_docs(cls)
-    hints = get_type_hints(cls)
-    for f in dataclasses.fields(cls):
-        if f.name in skip or not f.metadata.get("cli", True):
-            continue
-        hint = hints[f.name]
-        if isinstance(hint, types.UnionType):  # X | None
-            hint = next(t for t in hint.__args__ if t is not type(None))
-        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
-        options: dict[str, Any] = {"default": default, "help": docs.get(f.name, "")}
-        if hint is dict:
-            options["type"] = _json_object
-        elif hint is bool:
-            options["action"] = "store_true"
-        elif get_origin(hint) is list:
-            options.update(type=get_args(hint)[0], nargs="+")
-        else:
-            options["type"] = hint
-        if "choices" in f.metadata:
-            options["choices"] = f.metadata["choices"]
-        elif hint is not bool:
-            options["metavar"] = f.name.upper()
-        flag = "--" + f.name.replace("_", "-")
-        group.add_argument(flag, dest=dest_prefix + f.name, **options)
-
-
-def _json_object(text: str) -> dict:
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise argparse.ArgumentTypeError(f"not valid JSON ({exc}): {text!r}") from None
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
-    return value
-
-
 _TRAIN_DEST = "train."
 
 
@@ -217,24 +176,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m train.sweep",
         description=(__doc__ or "").replace("``", "").replace("**", ""),
-        formatter_class=_HelpFormatter,
+        formatter_class=HelpFormatter,
         allow_abbrev=False,
     )
-    _add_options(parser, Args, skip=())
+    add_dataclass_options(parser, Args)
     group = parser.add_argument_group(
         "training", "options of python -m train.train, the base of every trial"
     )
-    _add_options(group, TrainArgs, skip=OWN_TRAIN_OPTIONS, dest_prefix=_TRAIN_DEST)
+    add_dataclass_options(group, TrainArgs, skip=OWN_TRAIN_OPTIONS, dest_prefix=_TRAIN_DEST)
     return parser
-
-
-class _HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    """The module docstring as written, each option's default (unless none) after its help."""
-
-    def _get_help_string(self, action: argparse.Action) -> str | None:
-        if action.default in (None, False, "", {}) or "default" in (action.help or ""):
-            return action.help
-        return super()._get_help_string(action)
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:

@@ -84,10 +84,10 @@ def test_sub_env_with_history_equals_single_env(env_id):
         for i, env in enumerate(singles):
             o, r, te, tr, _ = env.step(actions[i])
             assert te == term_b[i] and tr == trunc_b[i]
-            assert abs(r - rew_b[i]) < 1e-9
+            assert r == rew_b[i]  # bit for bit
             if te or tr:
                 ended += 1
-                np.testing.assert_allclose(info_b["final_obs"][i], o, atol=1e-6)
+                np.testing.assert_array_equal(info_b["final_obs"][i], o)
                 o, _ = env.reset()
                 # the new episode's history is its first observation, repeated
                 first = frames(o, history)[0]

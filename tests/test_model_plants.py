@@ -310,25 +310,42 @@ def test_currents_at_stall():
 
 
 # --- batch ------------------------------------------------------------------------------------
+_PID = DiscretePID(kp=2.0, ki=30.0, dt=1 / 900)
+
+
 @pytest.mark.parametrize(
-    ("name", "options"),
-    [("motor", {}), ("motor", {"slip": True, "coulomb": True}), ("first_order", {})],
+    ("name", "options", "voltage"),
+    [
+        ("kinematic", {}, False),
+        ("first_order", {}, False),
+        ("motor", {}, False),
+        ("motor", {"slip": True, "coulomb": True}, False),
+        ("motor", {"coulomb": True, "controller": _PID}, False),
+        ("motor", {}, True),
+        ("motor", {"slip": True, "coulomb": True}, True),
+    ],
 )
-def test_per_robot_parameters_equal_scalar_rows(name, options):
+def test_per_robot_parameters_equal_scalar_rows(name, options, voltage):
+    """Robot j of a batch equals a plant of robot j's parameters bit for bit: nothing in the
+    step depends on the other robots (e.g. a branch on a batch-wide maximum)."""
     masses = np.array([9.0, 11.0, 13.0, 17.0])
     batch_params = RobotinoParams(mass=masses, J_r=masses * 0.15 / 11)
     batch = make_plant(name, params=batch_params, **options)
     pose = np.array([[0, 0, 0], [1, 1, 0.5], [2, 0, -1], [0, 3, 3]], dtype=float)
-    cmd = np.array([[0.5, 0, 0], [0.3, 0.3, 1], [-0.4, 0.1, -2], [0, 0.6, 4]])
+    # small and large turns per step, and a robot at rest: both sides of every case split
+    cmd = np.array([[0.5, 0, 0], [0.3, 0.3, 1], [-0.4, 0.1, -2], [0, 0, 0]])
+    if voltage:
+        cmd = np.array([[24.0, -24.0, 0.0], [3.0, 2.0, 1.0], [-20.0, 5.0, 24.0], [0, 0, 0]])
+    step = "step_voltage" if voltage else "step"
     s = batch.initial_state(pose)
     for _ in range(10):
-        s = batch.step(s, cmd, 0.02)
+        s = getattr(batch, step)(s, cmd, 0.02)
     for j in range(4):
         single = make_plant(name, params=batch_params.select(j), **options)
         r = single.initial_state(pose[j])
         for _ in range(10):
-            r = single.step(r, cmd[j], 0.02)
-        np.testing.assert_allclose(s[j], r, rtol=1e-12, atol=1e-12)
+            r = getattr(single, step)(r, cmd[j], 0.02)
+        np.testing.assert_array_equal(s[j], r)
 
 
 def test_heavier_robots_answer_more_slowly():

@@ -39,7 +39,7 @@ def test_sub_env_equals_single_env(env_id, kwargs):
     singles = [gym.make(env_id, **kwargs).unwrapped for _ in range(n)]
     obs_b, _ = batch.reset(seed=seed)
     obs_s = [env.reset(seed=seed + i)[0] for i, env in enumerate(singles)]
-    np.testing.assert_allclose(obs_b, np.stack(obs_s), atol=1e-9)
+    np.testing.assert_array_equal(obs_b, np.stack(obs_s))
     rng = np.random.default_rng(0)
     ended = 0
     for _ in range(steps):
@@ -48,10 +48,10 @@ def test_sub_env_equals_single_env(env_id, kwargs):
         for i, env in enumerate(singles):
             o, r, te, tr, _ = env.step(actions[i])
             assert te == term_b[i] and tr == trunc_b[i]
-            assert abs(r - rew_b[i]) < 1e-9
+            assert r == rew_b[i]  # bit for bit
             if te or tr:
                 ended += 1
-                np.testing.assert_allclose(info_b["final_obs"][i], o, atol=1e-6)
+                np.testing.assert_array_equal(info_b["final_obs"][i], o)
                 o, _ = env.reset()
             np.testing.assert_array_equal(obs_b[i], o)
 

@@ -97,18 +97,11 @@ def _tinv_apply(q1, q2, q3, ll):
     return _S3 / 3 * (q3 - q1), (q1 + q3 - 2.0 * q2) / 3.0, (q1 + q2 + q3) / (3.0 * ll)
 
 
-_SERIES_LIMIT = 0.05  # [rad] below it the series below are exact to double precision
-
 # The inner loops run on arrays (batches) or, for one robot, on Python floats, which is about
-# ten times faster than 0-d numpy arrays; these helpers accept both.
-
-
-def _complex(re, im):
-    if isinstance(re, float) and isinstance(im, float):
-        return complex(re, im)
-    out = np.empty(np.broadcast_shapes(np.shape(re), np.shape(im)), dtype=complex)
-    out.real, out.imag = re, im
-    return out
+# ten times faster than 0-d numpy arrays; these helpers accept both and do the same operations
+# either way, elementwise, so a robot's result does not depend on its batch. Complex numbers are
+# written as (real, imaginary) pairs: NumPy's complex multiply and divide round differently
+# from Python's; its float64 sin, cos and exp agree with the C library's bit for bit.
 
 
 def _clip(x, limit):
@@ -118,41 +111,49 @@ def _clip(x, limit):
 
 
 def _tanh(x):
-    return math.tanh(x) if isinstance(x, float) else np.tanh(x)
+    # NumPy's tanh, for floats too: its vectorised tanh rounds differently from the C library's
+    return float(np.tanh(x)) if isinstance(x, float) else np.tanh(x)
 
 
-def _cis(x):
-    """``exp(i x)``; for arrays a Taylor series while every ``|x| < 0.05`` (error < 1e-15)."""
+def _cos_sin(x):
+    """``(cos x, sin x)``: the phasor ``e^{i x}``."""
     if isinstance(x, float):
-        return complex(math.cos(x), math.sin(x))
-    if np.max(np.abs(x)) < _SERIES_LIMIT:
-        x2 = x * x
-        c = 1.0 - x2 * (1 / 2 - x2 * (1 / 24 - x2 / 720))
-        s = x * (1.0 - x2 * (1 / 6 - x2 * (1 / 120 - x2 / 5040)))
-        return _complex(c, s)
-    return _complex(np.cos(x), np.sin(x))
+        return math.cos(x), math.sin(x)
+    return np.cos(x), np.sin(x)
 
 
 def _sinc(x):
-    """``sin(x) / x``, safe at 0; for arrays a Taylor series while every ``|x| < 0.05``."""
+    """``sin(x) / x``, 1 at 0."""
     if isinstance(x, float):
         return math.sin(x) / x if x != 0.0 else 1.0
-    if np.max(np.abs(x)) < _SERIES_LIMIT:
-        x2 = x * x
-        return 1.0 - x2 * (1 / 6 - x2 * (1 / 120 - x2 / 5040))
-    return np.sinc(x / np.pi)
+    zero = x == 0.0
+    return np.where(zero, 1.0, np.sin(x) / np.where(zero, 1.0, x))
 
 
-def _arc_step(position, heading, z, w, h):
-    """Advance world position ``x + i y`` and heading phasor ``e^{i phi}`` along an arc.
+def _cmul(ar, ai, br, bi):
+    """``(ar + i ai) (br + i bi)``."""
+    return ar * br - ai * bi, ar * bi + ai * br
 
-    The body twist ``z = u + i v``, ``w`` is constant over ``h``; the displacement is
+
+def _cdiv(ar, ai, br, bi):
+    """``(ar + i ai) / (br + i bi)``; ``|b|^2`` is formed directly (no scaling), which is
+    exact enough for the plant's ``b``, far from overflow and underflow."""
+    d = br * br + bi * bi
+    return (ar * br + ai * bi) / d, (ai * br - ar * bi) / d
+
+
+def _arc_step(x, y, hc, hs, zu, zv, w, h):
+    """Advance world position ``x + i y`` and heading phasor ``hc + i hs = e^{i phi}`` along an
+    arc: the body twist ``z = zu + i zv``, ``w`` is constant over ``h``; the displacement is
     ``z h e^{i (phi + w h / 2)} sinc(w h / 2)`` (see :func:`kinematics.integrate_pose`).
+    Returns ``(x, y, hc, hs)``.
     """
     half = 0.5 * h * w
-    turn = _cis(half)
-    mid = heading * turn
-    return position + z * mid * (h * _sinc(half)), mid * turn
+    tc, ts = _cos_sin(half)
+    mc, ms = _cmul(hc, hs, tc, ts)  # heading at mid-step
+    du, dv = _cmul(zu, zv, mc, ms)
+    k = h * _sinc(half)
+    return (x + du * k, y + dv * k, *_cmul(mc, ms, tc, ts))
 
 
 def rigid_body_derivative(
@@ -494,38 +495,38 @@ class MotorPlant(_PlantBase):
         smooth = self.coulomb_smoothing
 
         x, y, phi, u, v, w = col[:6]
-        position = _complex(x, y)
-        heading = _cis(phi)  # e^{i phi}, advanced by phasors
-        z = _complex(u, v)
-        sum_z = sum_w = 0.0
+        hc, hs = _cos_sin(phi)  # e^{i phi}, advanced by phasors
+        sum_u = sum_v = sum_w = 0.0
         for _ in range(n):
-            volts = voltages(z.real, z.imag, w, None)
+            volts = voltages(u, v, w, None)
             fu, fv, fw = _tt_apply(*volts, ll)
-            bz, bw = b_tr * _complex(fu, fv), b_rot * fw
+            bu, bv, bw = b_tr * fu, b_tr * fv, b_rot * fw
             if self.coulomb:
-                tq = [_tanh(qj / smooth) for qj in _t_apply(z.real, z.imag, w, ll)]
+                tq = [_tanh(qj / smooth) for qj in _t_apply(u, v, w, ll)]
                 cu, cv, cw = _tt_apply(*tq, ll)
-                bz, bw = bz - fc_tr * _complex(cu, cv), bw - fc_rot * cw
+                bu, bv, bw = bu - fc_tr * cu, bv - fc_tr * cv, bw - fc_rot * cw
             w_inf = bw / a_rot
             dw = w - w_inf
             spin = c_cor * h * (w_inf + e_rot_half * dw)  # Coriolis angle of the period
-            lam_h = _complex(a_tr * h, spin)
-            decay = e_tr * _cis(-spin)  # exp(-lam_h)
-            z_inf = bz * h / lam_h
-            dz = z - z_inf
-            zm = z_inf + ((1.0 - decay) / lam_h) * dz  # mean over the period
+            lam_r, lam_i = a_tr * h, spin  # lambda h, with z = u + i v
+            dc, ds = _cos_sin(-spin)
+            dec_r, dec_i = e_tr * dc, e_tr * ds  # exp(-lambda h)
+            zi_u, zi_v = _cdiv(bu * h, bv * h, lam_r, lam_i)  # z_inf
+            du, dv = u - zi_u, v - zi_v
+            g_r, g_i = _cdiv(1.0 - dec_r, -dec_i, lam_r, lam_i)
+            mu, mv = _cmul(g_r, g_i, du, dv)
+            zm_u, zm_v = zi_u + mu, zi_v + mv  # mean over the period
             wm = w_inf + mean_rot * dw
-            position, heading = _arc_step(position, heading, zm, wm, h)
-            sum_z, sum_w = sum_z + zm, sum_w + wm
-            z = z_inf + decay * dz
+            x, y, hc, hs = _arc_step(x, y, hc, hs, zm_u, zm_v, wm, h)
+            sum_u, sum_v, sum_w = sum_u + zm_u, sum_v + zm_v, sum_w + wm
+            eu, ev = _cmul(dec_r, dec_i, du, dv)
+            u, v = zi_u + eu, zi_v + ev
             w = w_inf + e_rot * dw
-        u, v = z.real, z.imag
         turned = sum_w * h
-        travel = _t_apply(sum_z.real * h, sum_z.imag * h, turned, ll)
+        travel = _t_apply(sum_u * h, sum_v * h, turned, ll)
         to_motor = cast(p.gear_ratio / p.wheel_radius)
         theta = [th + to_motor * d for th, d in zip(col[6:9], travel, strict=True)]
-        return [position.real, position.imag, phi + turned, u, v, w, *theta,
-                *_t_apply(u, v, w, ll), *volts]  # fmt: skip
+        return [x, y, phi + turned, u, v, w, *theta, *_t_apply(u, v, w, ll), *volts]
 
     def _slipping(self, col, voltages, n, h, cast):
         """Periods with traction-limited wheels; returns the first 15 state columns."""
@@ -543,7 +544,7 @@ class MotorPlant(_PlantBase):
 
         x, y, phi, u, v, w = col[:6]
         theta, q = col[6:9], col[9:12]
-        position, heading = _complex(x, y), _cis(phi)
+        hc, hs = _cos_sin(phi)
         turned = 0.0
         for _ in range(n):
             volts = voltages(u, v, w, q)
@@ -558,13 +559,11 @@ class MotorPlant(_PlantBase):
             un, vn, wn = us + inv_m * fu, vs + inv_m * fv, ws + inv_j * fw
             qn = [qs - pj / jw_eff for qs, pj in zip(q_star, imp, strict=True)]
             wm = 0.5 * (w + wn)
-            position, heading = _arc_step(
-                position, heading, _complex(0.5 * (u + un), 0.5 * (v + vn)), wm, h
-            )
+            x, y, hc, hs = _arc_step(x, y, hc, hs, 0.5 * (u + un), 0.5 * (v + vn), wm, h)
             turned = turned + wm * h
             theta = [th + half_travel * (qo + qv) for th, qo, qv in zip(theta, q, qn, strict=True)]
             u, v, w, q = un, vn, wn, qn
-        return [position.real, position.imag, phi + turned, u, v, w, *theta, *q, *volts]
+        return [x, y, phi + turned, u, v, w, *theta, *q, *volts]
 
 
 def _box_solve(b, diag, off, limit, iterations):
@@ -572,18 +571,22 @@ def _box_solve(b, diag, off, limit, iterations):
 
     The unconstrained solution (Sherman-Morrison) is exact when it is inside the box; otherwise
     projected Gauss-Seidel sweeps, which converge for the symmetric positive definite ``A``.
+    The choice is made per robot, so a robot's impulses do not depend on the others in a batch.
     """
     total = b[0] + b[1] + b[2]
     base = diag - off
     free = [(bj - off * total / (base + 3.0 * off)) / base for bj in b]
     p = [_clip(fj, limit) for fj in free]
-    if all(np.all(pj == fj) for pj, fj in zip(p, free, strict=True)):
+    inside = (p[0] == free[0]) & (p[1] == free[1]) & (p[2] == free[2])
+    if np.all(inside):
         return p
     for _ in range(iterations):
         for j in range(3):
             residual = b[j] - base * p[j] - off * (p[0] + p[1] + p[2])
             p[j] = _clip(p[j] + residual / diag, limit)
-    return p
+    if isinstance(inside, bool):
+        return p
+    return [np.where(inside, fj, pj) for fj, pj in zip(free, p, strict=True)]
 
 
 # --- randomisation -----------------------------------------------------------------------------

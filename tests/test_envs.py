@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import robotino_gym
-from robotino_gym.control import CascadeGains, cascade_twist_body
+from robotino_gym.control import THESIS_K_P, CascadeGains, cascade_twist_body
 from robotino_gym.envs import EnvConfig, SplineTrackingEnv
 from robotino_gym.envs.config import MODES
 from robotino_gym.envs.core import OBS_BOUND
@@ -247,7 +247,7 @@ def cascade_from_observation(obs: np.ndarray, env) -> np.ndarray:
     e = np.array([obs[0] * s.position, obs[1] * s.position, obs[2] * np.pi])
     ff = obs[3:6] * s.twist
     cmd = cascade_twist_body(
-        e, ff, CascadeGains(k_p=8.0, max_speed=s.speed, max_yaw_rate=s.yaw_rate)
+        e, ff, CascadeGains(k_p=THESIS_K_P, max_speed=s.speed, max_yaw_rate=s.yaw_rate)
     )
     return (cmd / s.twist).astype(np.float32)
 

@@ -31,7 +31,14 @@ QUICK = (
     "SplineTracking-v0:motor:voltage:none",
 )
 #: Cases whose difference from the pinned code is intended: case name -> reason.
-INTENDED: dict[str, str] = {}
+INTENDED: dict[str, str] = {
+    f"{env_id.split('/')[1]}:profile=curvature": (
+        "the curvature profile plans with the robot's limits from RobotinoParams (wheels "
+        "0.942 m/s, yaw 7.14 rad/s) instead of copies (1.0 m/s, 7.0 rad/s) that let it plan "
+        "wheel speeds up to 6 % above the limit"
+    )
+    for env_id in golden.ENV_IDS
+}
 
 
 def _pinned_source(dest: Path) -> Path:

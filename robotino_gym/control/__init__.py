@@ -3,9 +3,9 @@
 from robotino_gym.control.cascade import (
     IDENTIFIED_K,
     IDENTIFIED_T,
+    THESIS_K_P,
     CascadeGains,
     body_frame_errors,
-    cascade_twist,
     cascade_twist_body,
     closed_loop_damping,
     closed_loop_poles,
@@ -16,9 +16,9 @@ from robotino_gym.control.cascade import (
 __all__ = [
     "IDENTIFIED_K",
     "IDENTIFIED_T",
+    "THESIS_K_P",
     "CascadeGains",
     "body_frame_errors",
-    "cascade_twist",
     "cascade_twist_body",
     "closed_loop_damping",
     "closed_loop_poles",

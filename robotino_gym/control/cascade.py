@@ -20,10 +20,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robotino_gym.model.kinematics import world_to_body, wrap_angle
+from robotino_gym.model.params import IDENTIFIED_K, IDENTIFIED_T, RobotinoParams
 
-# Identified closed-loop response of the Robotino's speed controller, (4.7).
-IDENTIFIED_T = 0.05  # [s], thesis (4.7)
-IDENTIFIED_K = 0.9  # [-], thesis (4.7)
+#: Gain of the position loop the thesis tuned on the robot at dt = 0.02 s [1/s] (section 6.2).
+THESIS_K_P = 8.0
+_ROBOT = RobotinoParams()
 
 
 @dataclass(frozen=True)
@@ -39,15 +40,16 @@ class CascadeGains:
         Proportional gain of the heading loop [1/s]; ``None`` uses ``k_p`` (the thesis uses one
         gain for all three axes).
     max_speed:
-        Limit on the translational speed of the command [m/s] (norm of ``(u, v)``).
+        Limit on the translational speed of the command [m/s] (norm of ``(u, v)``); default the
+        robot's, ``RobotinoParams().max_speed``.
     max_yaw_rate:
-        Limit on the commanded yaw rate [rad/s].
+        Limit on the commanded yaw rate [rad/s]; default ``RobotinoParams().max_yaw_rate``.
     """
 
-    k_p: float = 8.0
+    k_p: float = THESIS_K_P
     k_p_heading: float | None = None
-    max_speed: float = 1.0
-    max_yaw_rate: float = 7.0
+    max_speed: float = float(_ROBOT.max_speed)
+    max_yaw_rate: float = float(_ROBOT.max_yaw_rate)
 
     def __post_init__(self) -> None:
         for name in ("k_p", "max_speed", "max_yaw_rate"):
@@ -128,22 +130,6 @@ def cascade_twist_body(
     k = np.array([gains.k_p, gains.k_p, gains.heading_gain])
     cmd = ff + k * e  # (4.8)-(4.10) in the body frame
     return limit_twist(cmd, gains.max_speed, gains.max_yaw_rate)
-
-
-def cascade_twist(
-    pose: ArrayLike,
-    pose_ref: ArrayLike,
-    velocity_ref_world: ArrayLike,
-    gains: CascadeGains,
-) -> NDArray[np.float64]:
-    """Outer-loop command from world-frame poses (SPEC section 7).
-
-    ``pose``, ``pose_ref``: ``(..., 3)`` world poses ``(x, y, phi)``; ``velocity_ref_world``:
-    ``(..., 3)`` reference ``(x_dot, y_dot, phi_dot)``. Returns the limited body twist set-point.
-    """
-    pose = np.asarray(pose, dtype=float)
-    error_body, ff_body = body_frame_errors(pose, pose_ref, velocity_ref_world)
-    return cascade_twist_body(error_body, ff_body, gains)
 
 
 def body_frame_errors(

@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from robotino_gym.control.cascade import THESIS_K_P
+
 PLANTS = ("kinematic", "first_order", "motor")
 ACTIONS = ("twist", "wheel_speed", "voltage", "residual")
 #: Every valid (plant, action) pair: the voltage action drives the motor plant only.
@@ -175,7 +177,7 @@ class EnvConfig:
     """``"twist"``, ``"wheel_speed"``, ``"voltage"`` (motor plant only) or ``"residual"``."""
     residual_scale: float = 0.2
     """Bound of the residual correction as a fraction of the speed limits (residual action)."""
-    k_p: float = 8.0
+    k_p: float = THESIS_K_P
     """Gain of the cascade controller behind the residual action [1/s]."""
     time_warp: float = 0.5
     """PathFollowing residual action: the reference clock runs at ``1 + time_warp * a[3]``."""

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robotino_gym.field.geometry import WALL_NAMES, Boxes, Obstacle, wall_distance
+from robotino_gym.model.params import CHASSIS_RADIUS
 
 __all__ = [
     "APPROACH_DISTANCE",
@@ -38,7 +39,7 @@ __all__ = [
     "Zone",
 ]
 
-ROBOT_RADIUS = 0.185  # [m], chassis diameter 370 mm, rulebook and thesis 1.2.1
+ROBOT_RADIUS = CHASSIS_RADIUS  # [m], the model's chassis radius (diameter 370 mm)
 MACHINE_SIZE = (0.10, 0.16)  # [m] (depth, width); 280 x 160 x 100 mm (h x w x d), rulebook
 DEFAULT_SIDE = 5.6  # [m], see module docstring
 STRIP = 0.4  # [m], factory-area lines from the bottom and top borders, rulebook

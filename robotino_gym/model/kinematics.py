@@ -15,8 +15,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from robotino_gym.model.params import RobotinoParams
 
-#: Wheel drive directions Theta_j from the body x axis [rad], (2.12)-(2.14).
-DRIVE_ANGLES = np.radians([150.0, 270.0, 30.0])
+#: Wheel drive directions Theta_j from the body x axis [deg], (2.12)-(2.14).
+DRIVE_DIRECTIONS = (150.0, 270.0, 30.0)
+#: The same in [rad].
+DRIVE_ANGLES = np.radians(DRIVE_DIRECTIONS)
 #: Wheel positions from the body x axis [rad] (perpendicular to the drive directions).
 WHEEL_POSITIONS = np.radians([60.0, 180.0, 300.0])
 

@@ -19,6 +19,13 @@ from numpy.typing import ArrayLike
 #: Fields that :meth:`RobotinoParams.randomised` varies (``k_t`` also sets ``k_e``).
 RANDOMISED_FIELDS = ("mass", "J_r", "k_t", "R", "b_m", "battery_voltage")
 
+#: Chassis radius [m] (diameter 370 mm), rulebook, thesis 1.2.1: the robot's footprint.
+CHASSIS_RADIUS = 0.185
+# Identified closed-loop response of the Robotino's speed controller, k / (1 + T s) per body
+# axis, thesis (4.7): the first-order plant, the calibrated firmware gains and the cascade design.
+IDENTIFIED_T = 0.05  # [s], thesis (4.7)
+IDENTIFIED_K = 0.9  # [-], thesis (4.7)
+
 # Fields that may be zero (everything else must be strictly positive).
 _NON_NEGATIVE = frozenset({"J_wheel", "b_m", "T_c"})
 
@@ -34,7 +41,7 @@ class RobotinoParams:
     wheel_radius: ArrayLike = 0.040  # r [m], rulebook (wheel 80 mm), REC API2 OmniDriveModel.h
     gear_ratio: ArrayLike = 16.0  # i [-], rulebook (4:1 planetary x 4:1 belt), REC
     wheel_distance: ArrayLike = 0.132  # l [m] centre to wheel, REC controld2.conf [DriveLayout] rb
-    chassis_radius: ArrayLike = 0.185  # [m] (diameter 370 mm), rulebook, thesis 1.2.1
+    chassis_radius: ArrayLike = CHASSIS_RADIUS  # [m]
     # --- rigid body -----------------------------------------------------------------------
     mass: ArrayLike = 11.0  # m [kg], rulebook (plus up to max_payload)
     max_payload: ArrayLike = 6.0  # [kg], rulebook

@@ -28,7 +28,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from robotino_gym.model import kinematics
 from robotino_gym.model.kinematics import check_vec3
-from robotino_gym.model.params import RANDOMISED_FIELDS, RobotinoParams
+from robotino_gym.model.params import (
+    IDENTIFIED_K,
+    IDENTIFIED_T,
+    RANDOMISED_FIELDS,
+    RobotinoParams,
+)
 from robotino_gym.model.wheel_controller import (
     FIRMWARE_RATE,
     DiscretePID,
@@ -254,8 +259,8 @@ class FirstOrderPlant(_PlantBase):
     ``time_constant`` [s] and ``gain`` [-] broadcast against ``(..., 3)`` (per axis, per robot).
     """
 
-    time_constant: ArrayLike = 0.05  # T [s], thesis (4.7)
-    gain: ArrayLike = 0.9  # k [-], thesis (4.7)
+    time_constant: ArrayLike = IDENTIFIED_T  # T [s], thesis (4.7)
+    gain: ArrayLike = IDENTIFIED_K  # k [-], thesis (4.7)
     panel: float = 0.05  # [s] longest quadrature panel
 
     name: ClassVar[str] = "first_order"

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robotino_gym.model import kinematics
-from robotino_gym.model.params import RobotinoParams
+from robotino_gym.model.params import IDENTIFIED_K, IDENTIFIED_T, RobotinoParams
 
 #: Firmware EA05 loop rate [Hz], SPEC 4.
 FIRMWARE_RATE = 900.0
@@ -190,8 +190,8 @@ class FirmwareController:
         cls,
         params: RobotinoParams | None = None,
         rate: float = FIRMWARE_RATE,
-        time_constant: ArrayLike = 0.05,
-        gain: ArrayLike = 0.9,
+        time_constant: ArrayLike = IDENTIFIED_T,
+        gain: ArrayLike = IDENTIFIED_K,
         per_mode: bool = True,
     ) -> FirmwareController:
         """Gains that give every mode the first-order response ``gain / (1 + time_constant s)``.

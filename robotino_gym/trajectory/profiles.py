@@ -23,6 +23,9 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 
+from robotino_gym.model.kinematics import DRIVE_DIRECTIONS
+from robotino_gym.model.params import RobotinoParams
+
 if TYPE_CHECKING:
     from robotino_gym.trajectory.spline import SplinePath
 
@@ -35,11 +38,12 @@ __all__ = [
     "time_optimal_profile",
 ]
 
-# Defaults of the curvature-limited profile (robot constants, SPEC sections 2 and 5).
-WHEEL_DIRECTIONS = (150.0, 270.0, 30.0)  # [deg] drive directions Theta_j (2.12-2.14)
-WHEEL_DISTANCE = 0.132  # [m] centre to wheel l, REC controld2.conf rb
-WHEEL_SPEED_MAX = 1.0  # [m/s] wheel surface speed, about the nominal motor speed (SPEC 5)
-YAW_RATE_MAX = 7.0  # [rad/s] rotation limit from the nominal motor speed (SPEC 5)
+# Defaults of the curvature-limited profile: the robot's own limits, from the model.
+_ROBOT = RobotinoParams()
+WHEEL_DIRECTIONS = DRIVE_DIRECTIONS  # [deg] drive directions Theta_j (2.12-2.14)
+WHEEL_DISTANCE = float(_ROBOT.wheel_distance)  # [m] centre to wheel l
+WHEEL_SPEED_MAX = float(_ROBOT.max_wheel_speed)  # [m/s] wheels at nominal motor speed, 0.942
+YAW_RATE_MAX = float(_ROBOT.max_yaw_rate)  # [rad/s] rotation at nominal motor speed, 7.14
 A_LAT_MAX = 0.5  # [m/s^2] lateral acceleration; design choice, well inside traction (mu g)
 
 
@@ -331,13 +335,14 @@ class CurvatureLimitedProfile:
     a_lat_max
         Lateral (centripetal) acceleration limit [m/s^2].
     wheel_speed_max
-        Wheel surface speed limit [m/s].
+        Wheel surface speed limit [m/s] (default: the robot's
+        ``RobotinoParams().max_wheel_speed``).
     yaw_rate_max
-        Yaw rate limit [rad/s].
+        Yaw rate limit [rad/s] (default: the robot's, ``RobotinoParams().max_yaw_rate``).
     wheel_directions
-        Drive directions Theta_j of the wheels [deg] (SPEC 2: 150, 270, 30).
+        Drive directions Theta_j of the wheels [deg] (default: the model's, 150, 270, 30).
     wheel_distance
-        Centre-to-wheel distance l [m] (SPEC 5: 0.132).
+        Centre-to-wheel distance l [m] (default: the model's, 0.132).
     speed_resolution
         Relative step between plateau speeds, in (0, 0.5].
     grid_step
@@ -752,8 +757,8 @@ def time_optimal_profile(
     a_max
         Path acceleration limit |s_ddot| [m/s^2], > 0.
     wheel_speed_max
-        Wheel surface speed limit [m/s], > 0 (default :data:`WHEEL_SPEED_MAX`; the robot's nominal
-        value is ``RobotinoParams().max_wheel_speed``, 0.942 m/s).
+        Wheel surface speed limit [m/s], > 0 (default :data:`WHEEL_SPEED_MAX`, the robot's
+        ``RobotinoParams().max_wheel_speed``, 0.942 m/s).
     v_max
         Optional translational speed limit [m/s], > 0; ``None``: only the wheels bound the speed.
     wheel_directions

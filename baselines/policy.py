@@ -49,7 +49,7 @@ from robotino_gym.control import (
     design_gain,
 )
 from robotino_gym.envs.config import ACTIONS
-from robotino_gym.envs.core import Scales
+from robotino_gym.envs.core import Scales, observation_layout
 from robotino_gym.model import DiscretePID, FirmwareController, PIDState, RobotinoParams
 from robotino_gym.model.kinematics import wheel_speeds
 
@@ -155,11 +155,14 @@ def observation_parts(
     position errors beyond 10 ``max_deviation``, where the episode has already ended.
     """
     o = np.asarray(obs, dtype=float)
-    if o.ndim == 0 or o.shape[-1] < 9:
-        raise ValueError(f"obs must have shape (..., n) with n >= 9, got shape {o.shape}")
+    at = observation_layout(0, 0)  # the fields read here come before the preview points
+    n = at["measured_twist"].stop
+    if o.ndim == 0 or o.shape[-1] < n:
+        raise ValueError(f"obs must have shape (..., n) with n >= {n}, got shape {o.shape}")
     twist = scales.twist
-    error = o[..., 0:3] * np.array([scales.position, scales.position, np.pi])
-    return error, o[..., 3:6] * twist, o[..., 6:9] * twist
+    pose = slice(at["position_error"].start, at["heading_error"].stop)
+    error = o[..., pose] * np.array([scales.position, scales.position, np.pi])
+    return error, o[..., at["feedforward"]] * twist, o[..., at["measured_twist"]] * twist
 
 
 class CascadePolicy:

@@ -14,9 +14,9 @@ import pytest
 
 import robotino_gym
 from robotino_gym.control import THESIS_K_P, CascadeGains, cascade_twist_body
-from robotino_gym.envs import EnvConfig, SplineTrackingEnv
+from robotino_gym.envs import EnvConfig, PathFollowingEnv, SplineTrackingEnv
 from robotino_gym.envs.config import MODES
-from robotino_gym.envs.core import OBS_BOUND
+from robotino_gym.envs.core import OBS_BOUND, OBSERVATION_FIELDS, observation_layout
 
 IDS = robotino_gym.ENV_IDS
 
@@ -346,3 +346,32 @@ def test_observation_size_matches_the_docstring(env_id, action, n, k):
     env = make(env_id, action=action, preview_points=k)
     assert env.observation_space.shape == (12 + 3 * k + n,)
     assert env.action_space.shape == (n,)
+
+
+def _index_column(doc: str) -> list[str]:
+    """The index column of the docstring's Observation Space table."""
+    section = doc.split("## Observation Space", 1)[1].split("##", 1)[0]
+    rows = [line.strip() for line in section.splitlines() if line.strip().startswith("|")]
+    return [row.split("|")[1].strip() for row in rows[2:]]  # after the header and rule
+
+
+def test_observation_table_agrees_with_the_layout():
+    """The docstring's table of the observation frame lists the layout's fields in order with
+    their indices (K preview points, n action components)."""
+    base, per_k = observation_layout(0, 0), observation_layout(1, 0)
+
+    def at(index: int, name: str) -> str:
+        grow = per_k[name].start - base[name].start  # indices move by 3 per preview point
+        return f"{index}+{grow}K" if grow else f"{index}"
+
+    expected = []
+    for name, length in OBSERVATION_FIELDS:
+        first, last = base[name].start, base[name].stop - 1
+        if length.endswith("K"):
+            expected.append(f"{first} ... {last}+{int(length[:-1])}K")
+        elif length.endswith("n"):
+            expected.append(f"{at(first, name)} ...")
+        else:
+            expected.append(at(first, name) if first == last else f"{first}-{last}")
+    assert _index_column(SplineTrackingEnv.__doc__) == expected
+    assert _index_column(PathFollowingEnv.__doc__) == expected

@@ -46,9 +46,40 @@ class Scales:
         return np.array([self.speed, self.speed, self.yaw_rate])
 
 
+#: The observation frame, field by field in order: name and length (``K``: preview points,
+#: ``n``: action length). :func:`build_observation` writes it, :func:`observation_layout` gives
+#: its slices to readers of observations, and the env docstring's table describes it (a test
+#: checks that the table's indices agree).
+OBSERVATION_FIELDS: tuple[tuple[str, str], ...] = (
+    ("position_error", "2"),  # reference minus estimated position, body frame / max_deviation
+    ("heading_error", "1"),  # reference minus estimated heading, wrapped / pi
+    ("feedforward", "3"),  # reference twist in the body frame / robot limits
+    ("measured_twist", "3"),  # measured body twist / robot limits
+    ("preview", "3K"),  # K preview points: body-frame (x, y) / 1 m, relative heading / pi
+    ("lateral_offset", "1"),  # signed lateral offset from the path / max_deviation
+    ("path_heading_error", "1"),  # heading error to the path tangent / pi
+    ("progress", "1"),  # fraction of the reference done, 0 to 1
+    ("previous_action", "n"),  # previous action in [-1, 1]
+)
+
+
+def observation_layout(preview_points: int, action_dim: int) -> dict[str, slice]:
+    """Slices of the observation frame's fields (:data:`OBSERVATION_FIELDS`), in order."""
+    counts = {"K": preview_points, "n": action_dim}
+    layout, start = {}, 0
+    for name, length in OBSERVATION_FIELDS:
+        if length[-1] in counts:
+            size = int(length[:-1] or 1) * counts[length[-1]]
+        else:
+            size = int(length)
+        layout[name] = slice(start, start + size)
+        start += size
+    return layout
+
+
 def observation_size(preview_points: int, action_dim: int) -> int:
-    """Length of the observation vector (see the env docstring for the layout)."""
-    return 3 + 3 + 3 + 3 * preview_points + 3 + action_dim
+    """Length of the observation frame (:func:`observation_layout`)."""
+    return observation_layout(preview_points, action_dim)["previous_action"].stop
 
 
 def build_observation(
@@ -84,7 +115,8 @@ def build_observation(
     """
     k = preview_poses.shape[-2]
     n_act = prev_action.shape[-1]
-    out = np.empty((*est_pose.shape[:-1], observation_size(k, n_act)))
+    at = observation_layout(k, n_act)
+    out = np.empty((*est_pose.shape[:-1], at["previous_action"].stop))
     phi = est_pose[..., 2]
     c, sn = np.cos(phi), np.sin(phi)
     inv_pos = 1.0 / scales.position
@@ -93,28 +125,31 @@ def build_observation(
     # pose error in the body frame (2.4)
     dx = ref_pose[..., 0] - est_pose[..., 0]
     dy = ref_pose[..., 1] - est_pose[..., 1]
-    out[..., 0] = (c * dx + sn * dy) * inv_pos
-    out[..., 1] = (c * dy - sn * dx) * inv_pos
-    out[..., 2] = wrap_angle(ref_pose[..., 2] - phi) / np.pi
+    i = at["position_error"].start
+    out[..., i] = (c * dx + sn * dy) * inv_pos
+    out[..., i + 1] = (c * dy - sn * dx) * inv_pos
+    out[..., at["heading_error"].start] = wrap_angle(ref_pose[..., 2] - phi) / np.pi
     # feed-forward and measured twist
     vx, vy = ref_velocity[..., 0], ref_velocity[..., 1]
-    out[..., 3] = (c * vx + sn * vy) * inv_v
-    out[..., 4] = (c * vy - sn * vx) * inv_v
-    out[..., 5] = ref_velocity[..., 2] * inv_w
-    out[..., 6:8] = measured_twist[..., :2] * inv_v
-    out[..., 8] = measured_twist[..., 2] * inv_w
+    i = at["feedforward"].start
+    out[..., i] = (c * vx + sn * vy) * inv_v
+    out[..., i + 1] = (c * vy - sn * vx) * inv_v
+    out[..., i + 2] = ref_velocity[..., 2] * inv_w
+    i = at["measured_twist"].start
+    out[..., i : i + 2] = measured_twist[..., :2] * inv_v
+    out[..., i + 2] = measured_twist[..., 2] * inv_w
     # preview points relative to the robot, body frame
     px = preview_poses[..., 0] - est_pose[..., 0, None]
     py = preview_poses[..., 1] - est_pose[..., 1, None]
     cc, ss = c[..., None], sn[..., None]
-    end = 9 + 3 * k
-    out[..., 9:end:3] = (cc * px + ss * py) / PREVIEW_SCALE
-    out[..., 10:end:3] = (cc * py - ss * px) / PREVIEW_SCALE
-    out[..., 11:end:3] = wrap_angle(preview_poses[..., 2] - phi[..., None]) / np.pi
-    out[..., end] = path_error[..., 0] * inv_pos
-    out[..., end + 1] = path_error[..., 1] / np.pi
-    out[..., end + 2] = progress
-    out[..., end + 3 :] = prev_action
+    i, end = at["preview"].start, at["preview"].stop
+    out[..., i:end:3] = (cc * px + ss * py) / PREVIEW_SCALE
+    out[..., i + 1 : end : 3] = (cc * py - ss * px) / PREVIEW_SCALE
+    out[..., i + 2 : end : 3] = wrap_angle(preview_poses[..., 2] - phi[..., None]) / np.pi
+    out[..., at["lateral_offset"].start] = path_error[..., 0] * inv_pos
+    out[..., at["path_heading_error"].start] = path_error[..., 1] / np.pi
+    out[..., at["progress"].start] = progress
+    out[..., at["previous_action"]] = prev_action
     np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
     return out.astype(np.float32)
 

@@ -127,3 +127,31 @@ def test_localisation_fixes_with_a_task_pool_larger_than_the_batch():
         envs.step(np.zeros((2, 3), dtype=np.float32))
     assert np.all(core.fix_count >= 5)
     np.testing.assert_array_less(np.abs(core.est_pose - core.pose), 0.05)
+
+
+def test_sb3_adapter_env_method_and_get_attr_reach_each_sub_env():
+    """``env_method`` calls the method on every sub-env, not once with the result copied."""
+    pytest.importorskip("stable_baselines3")
+    from robotino_gym.envs.sb3 import make_sb3_vec_env
+
+    n = 3
+    venv = make_sb3_vec_env(IDS[0], num_envs=n, seed=4, tasks="examples")
+    venv.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        venv.step_async(rng.uniform(-1, 1, (n, 3)).astype(np.float32))
+        venv.step_wait()
+    core = venv.env.core
+    metrics = venv.env_method("episode_metrics")
+    expected = core.episode_metrics()
+    for i in range(n):
+        assert metrics[i] == {k: float(v[i]) for k, v in expected.items()}
+    assert len({m["max_path_error_mm"] for m in metrics}) == n  # each robot's own
+    poses = [info["pose"] for info in venv.env_method("info")]
+    np.testing.assert_array_equal(np.stack(poses), core.pose)
+    assert venv.env_method("info", indices=[2])[0]["time"] == float(core.time[2])
+    names = venv.get_attr("episode")
+    assert [e.name for e in names] == [core.tables.episodes[r].name for r in core.rows]
+    assert venv.get_attr("config") == [venv.env.config] * n  # shared settings read through
+    with pytest.raises(AttributeError, match="acts on every robot"):
+        venv.env_method("reset")

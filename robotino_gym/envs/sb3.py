@@ -53,38 +53,35 @@ def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwar
             self._actions = np.asarray(actions)
 
         def step_wait(self):
-            env = self.env
-            obs, reward, terminated, truncated = env.core.step(self._actions)
-            done = terminated | truncated
+            obs, reward, terminated, truncated, ended = self.env.step_autoreset(self._actions)
             infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-            if np.any(done):
-                idx = np.flatnonzero(done)
-                metrics = env.core.episode_metrics()
-                success = ~np.isnan(env.core.arrival_time)
-                for i in idx:
+            if ended is not None:
+                for i in np.flatnonzero(ended.mask):
                     infos[i] = {
-                        "terminal_observation": obs[i].copy(),
+                        "terminal_observation": ended.obs[i],
                         "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
-                        "is_success": bool(success[i]),
-                        "episode_metrics": {k: float(v[i]) for k, v in metrics.items()},
+                        "is_success": bool(ended.success[i]),
+                        "episode_metrics": {k: float(v[i]) for k, v in ended.metrics.items()},
                     }
-                env.core.reset(done)
-                obs = obs.copy()
-                obs[done] = env.core.observe(done)
-            return obs, reward.astype(np.float32), done, infos
+            return obs, reward.astype(np.float32), terminated | truncated, infos
 
         def close(self):
             self.env.close()
 
         def get_attr(self, attr_name, indices=None):
-            return [getattr(self.env, attr_name)] * len(self._get_indices(indices))
+            """The attribute of each sub-env (:class:`~robotino_gym.envs.vector.SubEnv`)."""
+            return [getattr(self.env.sub_env(i), attr_name) for i in self._get_indices(indices)]
 
         def set_attr(self, attr_name, value, indices=None):
+            """Set an attribute of the batch env, which its sub-envs share (all of them)."""
             setattr(self.env, attr_name, value)
 
         def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
-            method = getattr(self.env, method_name)
-            return [method(*method_args, **method_kwargs)] * len(self._get_indices(indices))
+            """Call the method on each sub-env (:class:`~robotino_gym.envs.vector.SubEnv`)."""
+            return [
+                getattr(self.env.sub_env(i), method_name)(*method_args, **method_kwargs)
+                for i in self._get_indices(indices)
+            ]
 
         def env_is_wrapped(self, wrapper_class, indices=None):
             return [False] * len(self._get_indices(indices))

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from robotino_gym.envs import core
 from robotino_gym.envs.batch import BatchCore
 from robotino_gym.envs.config import EnvConfig
+from robotino_gym.envs.tasks import Episode
 
 #: Task pool used by default for batches larger than this (see ``task_pool``).
 POOL_THRESHOLD = 16
@@ -125,28 +126,59 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
     def step(
         self, actions: NDArray[np.float32]
     ) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray, NDArray, dict[str, Any]]:
-        if not self._started:
-            raise gym.error.ResetNeeded("call reset() before step()")
-        obs, reward, terminated, truncated = self.core.step(np.asarray(actions))
+        obs, reward, terminated, truncated, ended = self.step_autoreset(actions)
         infos = self._infos()
-        done = terminated | truncated
-        if np.any(done):
+        if ended is not None:
+            done = ended.mask
             final_obs = np.empty(self.num_envs, dtype=object)
             for i in np.flatnonzero(done):
-                final_obs[i] = obs[i]
-            metrics = self.core.episode_metrics()
+                final_obs[i] = ended.obs[i]
             final_info: dict[str, Any] = {
-                "is_success": ~np.isnan(self.core.arrival_time),
+                "is_success": ended.success,
                 "_is_success": done.copy(),
-                "episode_metrics": {**metrics, **{f"_{k}": done.copy() for k in metrics}},
+                "episode_metrics": {
+                    **ended.metrics,
+                    **{f"_{k}": done.copy() for k in ended.metrics},
+                },
                 "_episode_metrics": done.copy(),
             }
             infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
             infos["final_info"], infos["_final_info"] = final_info, done.copy()
-            self.core.reset(done)
-            obs = obs.copy()
-            obs[done] = self.core.observe(done)
         return obs, reward, terminated, truncated, infos
+
+    def step_autoreset(
+        self, actions: NDArray
+    ) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray, NDArray, EndedEpisodes | None]:
+        """Step every sub-env and reset those whose episode ended, in the same step.
+
+        The autoreset of both :meth:`step` and the SB3 adapter
+        (:func:`robotino_gym.envs.sb3.make_sb3_vec_env`). Returns ``(obs, reward, terminated,
+        truncated, ended)``: ``obs`` holds the new episodes' first observations where an episode
+        ended, ``ended`` the ended episodes' last observations and reports (``None`` if none
+        ended).
+        """
+        if not self._started:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        obs, reward, terminated, truncated = self.core.step(actions)
+        done = terminated | truncated
+        if not np.any(done):
+            return obs, reward, terminated, truncated, None
+        ended = EndedEpisodes(
+            mask=done,
+            obs=obs.copy(),
+            success=~np.isnan(self.core.arrival_time),
+            metrics=self.core.episode_metrics(),
+        )
+        self.core.reset(done)
+        obs = obs.copy()
+        obs[done] = self.core.observe(done)
+        return obs, reward, terminated, truncated, ended
+
+    def sub_env(self, index: int) -> SubEnv:
+        """Sub-env ``index`` seen on its own (what SB3's ``get_attr`` and ``env_method`` reach)."""
+        if not (isinstance(index, (int, np.integer)) and 0 <= index < self.num_envs):
+            raise ValueError(f"index must be an int in [0, {self.num_envs}), got {index!r}")
+        return SubEnv(self, int(index))
 
     def _infos(self) -> dict[str, Any]:
         c = self.core
@@ -164,6 +196,65 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
             infos[k] = v
             infos[f"_{k}"] = every
         return infos
+
+
+class EndedEpisodes(NamedTuple):
+    """The episodes that ended in a step, before their sub-envs were reset."""
+
+    mask: NDArray[np.bool_]
+    """``(N,)``: the sub-envs whose episode ended."""
+    obs: NDArray[np.float32]
+    """``(N, obs_dim)``: every sub-env's observation before the resets (the last one where
+    ``mask``)."""
+    success: NDArray[np.bool_]
+    """``(N,)``: whether the episode succeeded (meaningful where ``mask``)."""
+    metrics: dict[str, NDArray[np.float64]]
+    """Episode metrics, each ``(N,)`` (meaningful where ``mask``)."""
+
+
+class SubEnv:
+    """One robot of a :class:`RobotinoVectorEnv`, seen on its own.
+
+    Attributes of the batch env that every robot shares (``config``, ``params``, ``scales``,
+    the single spaces...) are read through; the per-robot ones are :attr:`episode`,
+    :meth:`episode_metrics` and :meth:`info`. The batch env's methods are not reachable
+    through a sub-env, since they act on every robot.
+    """
+
+    def __init__(self, env: RobotinoVectorEnv, index: int) -> None:
+        self._env = env
+        self.index = index
+
+    @property
+    def episode(self) -> Episode:
+        """The robot's current episode."""
+        core = self._env.core
+        return core.tables.episodes[core.rows[self.index]]
+
+    def episode_metrics(self) -> dict[str, float]:
+        """The robot's episode metrics so far (see :mod:`robotino_gym.metrics`)."""
+        return {k: float(v[self.index]) for k, v in self._env.core.episode_metrics().items()}
+
+    def info(self) -> dict[str, Any]:
+        """The robot's ``info`` dict, as the single env reports it."""
+        return self._env.core.info(self.index)
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        value = getattr(self._env.core, name, None) if name in _CORE_SHARED else None
+        if value is None:
+            value = getattr(self._env, name)
+        if callable(value):
+            raise AttributeError(
+                f"{name!r} is a method of the batch env (it acts on every robot), not of one "
+                "sub-env; per sub-env: episode, episode_metrics, info"
+            )
+        return value
+
+
+#: Shared attributes read from the batch core: the robots' common settings.
+_CORE_SHARED = frozenset({"params", "scales", "tasks", "weights", "kind"})
 
 
 def _seeds(seed: Any, n: int) -> list[int | None]:

@@ -386,3 +386,14 @@ def test_randomise_plant():
         randomise_plant(make_plant("motor"), rng, 1.5)
     with pytest.raises(ValueError, match="battery_voltage"):
         randomise_plant(make_plant("motor"), rng, 0.1, battery_voltage=(24.0, 22.0))
+
+
+@pytest.mark.parametrize("name", ["kinematic", "first_order", "motor"])
+def test_unchecked_step_equals_checked_step(name):
+    """``check=False`` (the environments' inner calls) skips the checks, nothing else."""
+    plant = make_plant(name)
+    s = plant.initial_state(np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]]))
+    cmd = np.array([[0.4, -0.1, 1.0], [0.0, 0.3, -2.0]])
+    np.testing.assert_array_equal(plant.step(s, cmd, 0.02, check=False), plant.step(s, cmd, 0.02))
+    with pytest.raises(ValueError, match="command must be finite"):
+        plant.step(s, np.full((2, 3), np.nan), 0.02)

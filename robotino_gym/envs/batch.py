@@ -318,12 +318,14 @@ class BatchCore:
     def step(self, actions: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         """Advance every robot by one control period.
 
-        ``actions`` ``(N, n)``, validated and clipped. Robots whose episode has ended must be
-        reset first. Returns ``(obs, reward, terminated, truncated)``.
+        ``actions`` ``(N, n)`` float64 in [-1, 1], as :func:`~robotino_gym.envs.core.check_action`
+        returns them: the public ``step`` of the single and the batch env validates the action
+        once, this inner step does not. Robots whose episode has ended must be reset first.
+        Returns ``(obs, reward, terminated, truncated)``.
         """
         if np.any(self.done):
             raise RuntimeError("step() on a finished episode; reset it first")
-        a = core.check_action(actions, (self.n, self.action_dim))
+        a = actions
         cfg = self.config
         dt = cfg.dt
         plant_input, rate = self._plant_input(a)
@@ -441,12 +443,13 @@ class BatchCore:
 
     def _plant_step(self, applied: NDArray, dt: float) -> NDArray:
         voltage = self.config.action == "voltage"
+        # state, input and dt are valid by construction: the plants' checks are skipped
         if self.n == 1:  # one robot: the plants' scalar fast path
             plant = self._env_plants[0]
             fn = plant.step_voltage if voltage else plant.step
-            return fn(self.state[0], applied[0], dt)[None]
+            return fn(self.state[0], applied[0], dt, check=False)[None]
         fn = self.plant.step_voltage if voltage else self.plant.step
-        return fn(self.state, applied, dt)
+        return fn(self.state, applied, dt, check=False)
 
     def _plant_input(self, a: NDArray) -> tuple[NDArray, NDArray | float]:
         """Map validated actions to the plants' inputs, and the reference clock rate."""

@@ -53,7 +53,8 @@ def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwar
             self._actions = np.asarray(actions)
 
         def step_wait(self):
-            obs, reward, terminated, truncated, ended = self.env.step_autoreset(self._actions)
+            obs, reward, terminated, truncated = self.env.advance(self._actions)
+            obs, ended = self.env.autoreset(obs, terminated, truncated)
             infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
             if ended is not None:
                 for i in np.flatnonzero(ended.mask):

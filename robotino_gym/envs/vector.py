@@ -126,8 +126,9 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
     def step(
         self, actions: NDArray[np.float32]
     ) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray, NDArray, dict[str, Any]]:
-        obs, reward, terminated, truncated, ended = self.step_autoreset(actions)
-        infos = self._infos()
+        obs, reward, terminated, truncated = self.advance(actions)
+        infos = self._infos()  # of the step's last state, before any reset
+        obs, ended = self.autoreset(obs, terminated, truncated)
         if ended is not None:
             done = ended.mask
             final_obs = np.empty(self.num_envs, dtype=object)
@@ -146,23 +147,27 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
             infos["final_info"], infos["_final_info"] = final_info, done.copy()
         return obs, reward, terminated, truncated, infos
 
-    def step_autoreset(
-        self, actions: NDArray
-    ) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray, NDArray, EndedEpisodes | None]:
-        """Step every sub-env and reset those whose episode ended, in the same step.
-
-        The autoreset of both :meth:`step` and the SB3 adapter
-        (:func:`robotino_gym.envs.sb3.make_sb3_vec_env`). Returns ``(obs, reward, terminated,
-        truncated, ended)``: ``obs`` holds the new episodes' first observations where an episode
-        ended, ``ended`` the ended episodes' last observations and reports (``None`` if none
-        ended).
-        """
+    def advance(self, actions: NDArray) -> tuple[NDArray[np.float32], NDArray, NDArray, NDArray]:
+        """Step every sub-env (validating ``actions`` once), without resetting any:
+        ``(obs, reward, terminated, truncated)``. Follow it with :meth:`autoreset`."""
         if not self._started:
             raise gym.error.ResetNeeded("call reset() before step()")
-        obs, reward, terminated, truncated = self.core.step(actions)
+        a = core.check_action(actions, (self.num_envs, self.core.action_dim))
+        return self.core.step(a)
+
+    def autoreset(
+        self, obs: NDArray[np.float32], terminated: NDArray, truncated: NDArray
+    ) -> tuple[NDArray[np.float32], EndedEpisodes | None]:
+        """Reset the sub-envs whose episode ended in the step that returned ``obs``.
+
+        The autoreset (same step) of both :meth:`step` and the SB3 adapter
+        (:func:`robotino_gym.envs.sb3.make_sb3_vec_env`). Returns the observations with the new
+        episodes' first where one ended, and the ended episodes' last observations and
+        reports (``None`` if none ended).
+        """
         done = terminated | truncated
         if not np.any(done):
-            return obs, reward, terminated, truncated, None
+            return obs, None
         ended = EndedEpisodes(
             mask=done,
             obs=obs.copy(),
@@ -172,7 +177,7 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         self.core.reset(done)
         obs = obs.copy()
         obs[done] = self.core.observe(done)
-        return obs, reward, terminated, truncated, ended
+        return obs, ended
 
     def sub_env(self, index: int) -> SubEnv:
         """Sub-env ``index`` seen on its own (what SB3's ``get_attr`` and ``env_method`` reach)."""

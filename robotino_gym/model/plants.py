@@ -12,7 +12,9 @@ index     content                                                 unit
 ========  ======================================================  =====================
 
 Every plant is a frozen dataclass with ``name``, ``params``, ``state_size``,
-``initial_state(pose, twist=None)`` and a pure ``step(state, command, dt)``. Parameters may be
+``initial_state(pose, twist=None)`` and a pure ``step(state, command, dt)``, which checks its
+inputs (``ValueError`` naming the bad one); ``check=False`` skips the checks for callers that
+have validated them, such as the environments. Parameters may be
 per-robot arrays of shape ``batch_shape`` (see :class:`RobotinoParams`); they broadcast against
 the state's leading axes.
 """
@@ -60,7 +62,9 @@ class Plant(Protocol):
 
     def initial_state(self, pose: ArrayLike, twist: ArrayLike | None = None) -> NDArray: ...
 
-    def step(self, state: ArrayLike, command: ArrayLike, dt: float) -> NDArray: ...
+    def step(
+        self, state: ArrayLike, command: ArrayLike, dt: float, *, check: bool = True
+    ) -> NDArray: ...
 
 
 # --- validation helpers ----------------------------------------------------------------------
@@ -215,7 +219,13 @@ class _PlantBase:
         parts = [pose, twist, np.zeros((*shape, 3)), *self._extras(twist)]
         return np.concatenate(parts, axis=-1)
 
-    def _prepare(self, state, command, dt, name="command"):
+    def _prepare(self, state, command, dt, name="command", check=True):
+        """``state``, ``command`` and ``dt`` checked and broadcast against the parameters;
+        ``check=False`` (for callers that validated them) only broadcasts."""
+        if not check:
+            s, cmd = np.asarray(state, dtype=float), np.asarray(command, dtype=float)
+            shape = np.broadcast_shapes(s.shape[:-1], cmd.shape[:-1], self.params.batch_shape)
+            return np.broadcast_to(s, (*shape, s.shape[-1])), np.broadcast_to(cmd, (*shape, 3)), dt
         dt = _check_dt(dt)
         s = _check_state(state, self.state_size)
         cmd = check_vec3(name, command)
@@ -230,8 +240,10 @@ class KinematicPlant(_PlantBase):
 
     name: ClassVar[str] = "kinematic"
 
-    def step(self, state: ArrayLike, command: ArrayLike, dt: float) -> NDArray[np.float64]:
-        s, cmd, dt = self._prepare(state, command, dt)
+    def step(
+        self, state: ArrayLike, command: ArrayLike, dt: float, *, check: bool = True
+    ) -> NDArray[np.float64]:
+        s, cmd, dt = self._prepare(state, command, dt, check=check)
         out = np.empty_like(s)
         out[..., POSE] = kinematics.integrate_pose(s[..., POSE], cmd, dt)
         out[..., TWIST] = cmd
@@ -277,8 +289,10 @@ class FirstOrderPlant(_PlantBase):
         if not (math.isfinite(self.panel) and self.panel > 0):
             raise ValueError(f"panel must be > 0 (seconds), got {self.panel!r}")
 
-    def step(self, state: ArrayLike, command: ArrayLike, dt: float) -> NDArray[np.float64]:
-        s, cmd, dt = self._prepare(state, command, dt)
+    def step(
+        self, state: ArrayLike, command: ArrayLike, dt: float, *, check: bool = True
+    ) -> NDArray[np.float64]:
+        s, cmd, dt = self._prepare(state, command, dt, check=check)
         tc = np.asarray(self.time_constant, dtype=float)
         target = self.gain * cmd
         xi0 = s[..., TWIST]
@@ -403,18 +417,22 @@ class MotorPlant(_PlantBase):
         omega = s[..., self.WHEEL_SPEEDS] * _col(p.gear_ratio / p.wheel_radius)
         return (s[..., self.VOLTAGES] - _col(p.k_e) * omega) / _col(p.R)
 
-    def step(self, state: ArrayLike, command: ArrayLike, dt: float) -> NDArray[np.float64]:
+    def step(
+        self, state: ArrayLike, command: ArrayLike, dt: float, *, check: bool = True
+    ) -> NDArray[np.float64]:
         """Advance by ``dt`` under the body-twist set-point ``command`` ``(..., 3)``."""
-        s, cmd, dt = self._prepare(state, command, dt)
+        s, cmd, dt = self._prepare(state, command, dt, check=check)
         return self._simulate(s, dt, command=cmd)
 
-    def step_voltage(self, state: ArrayLike, voltage: ArrayLike, dt: float) -> NDArray:
+    def step_voltage(
+        self, state: ArrayLike, voltage: ArrayLike, dt: float, *, check: bool = True
+    ) -> NDArray:
         """Advance by ``dt`` with wheel voltages ``(..., 3)`` held (controller bypassed).
 
         Voltages are in volts of the nominal supply (PWM duty cycle), scaled to the battery
         and clipped to it like the controller's; the controller state is left unchanged.
         """
-        s, volts, dt = self._prepare(state, voltage, dt, name="voltage")
+        s, volts, dt = self._prepare(state, voltage, dt, name="voltage", check=check)
         return self._simulate(s, dt, voltage=volts)
 
     # -- integration --

@@ -4,7 +4,9 @@ At reset an episode's reference is sampled once, exactly, on the control grid ``
 (:meth:`ReferenceTrajectory.sample`) and its path on a uniform arc-length grid; every step then
 reads these tables with cubic Hermite interpolation (values and derivatives are both stored, so
 grid points are reproduced exactly and the interpolation error between them is of order
-``h^4``: below 1e-9 m on the packaged tracks). The tables are padded arrays with one row per
+``h^4``: on the packaged tracks below 2e-6 m and 2e-4 rad for the path at its 2 cm spacing,
+below 1e-7 m and 5e-5 rad for the reference pose between control steps; see
+``tests/test_envs_tables.py``). The tables are padded arrays with one row per
 episode, so a batch of robots on different tasks is served by a few fancy-indexing operations and
 one code path serves the single and the batch environment.
 """

@@ -10,6 +10,7 @@ from robotino_gym.model import (
     WHEEL_ANGLES,
     LaserLocalisation,
     RobotinoParams,
+    dead_reckoning,
     encoder_counts,
     make_plant,
     motor_speeds,
@@ -117,3 +118,17 @@ def test_laser_validation():
         LaserLocalisation(blend=0.0)
     with pytest.raises(ValueError, match="noise_std"):
         LaserLocalisation(noise_std=(0.1, -0.1, 0.1))
+
+
+def test_dead_reckoning_with_a_calibration_error():
+    """A wheel radius 1 % larger than assumed: the odometry sees 1 % longer increments; on a
+    straight drive the estimated displacement is 1 % longer, the heading unchanged."""
+    rng = np.random.default_rng(0)
+    prev = rng.integers(-1000, 1000, 3).astype(float)
+    now = prev + np.array([-500.0, 0.0, 500.0])  # pure x: wheels 1 and 3 opposite, 2 still
+    pose = np.array([0.5, -0.2, 0.3])
+    exact, d_exact = dead_reckoning(pose, prev, now)
+    np.testing.assert_array_equal(exact, odometry_step(pose, prev, now))
+    _, d_scaled = dead_reckoning(pose, prev, now, scale=np.full(3, 1.01))
+    np.testing.assert_allclose(d_scaled, 1.01 * d_exact, rtol=1e-14, atol=1e-18)
+    assert d_exact[0] > 0 and abs(d_exact[1]) < 1e-15 and abs(d_exact[2]) < 1e-15

@@ -19,7 +19,6 @@ latency), selected per robot by masks in the step path.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Any
 
@@ -38,14 +37,11 @@ from robotino_gym.envs.tables import EpisodeTables
 from robotino_gym.envs.tasks import Episode, TaskSource
 from robotino_gym.metrics import MetricsAccumulator
 from robotino_gym.model import RobotinoParams, body_twist, wrap_angle
-from robotino_gym.model.kinematics import integrate_pose
-from robotino_gym.model.odometry import LaserLocalisation, encoder_counts, odometry_displacement
-from robotino_gym.model.params import RANDOMISED_FIELDS
+from robotino_gym.model.odometry import LaserLocalisation, dead_reckoning, encoder_counts
 from robotino_gym.model.plants import (
     POSE,
     TWIST,
     WHEEL_ANGLES,
-    FirstOrderPlant,
     make_plant,
     randomise_plant,
 )
@@ -171,17 +167,11 @@ class BatchCore:
         self.frames = np.zeros((n, self.config.history + 1, self.frame_dim), dtype=np.float32)
         self.metrics = MetricsAccumulator((n,))
         self.reward_terms: dict[str, NDArray] = {k: np.zeros(n) for k in self.weights}
-        if self.randomised:
-            if isinstance(self.nominal_plant, FirstOrderPlant):
-                self._rand_arrays = {
-                    name: np.broadcast_to(getattr(self.nominal_plant, name), (n, 3)).copy()
-                    for name in ("time_constant", "gain")
-                }
-            else:
-                names = [f for f in RANDOMISED_FIELDS] + ["k_e"]
-                self._rand_arrays = {
-                    name: np.full(n, float(getattr(self.params, name))) for name in names
-                }
+        if self.randomised:  # per-robot copies of the plant's randomised values
+            self._rand_arrays = {
+                name: np.broadcast_to(value, (n, *value.shape)).copy()
+                for name, value in self.nominal_plant.randomised_values().items()
+            }
 
     @property
     def time(self) -> NDArray[np.float64]:
@@ -239,9 +229,8 @@ class BatchCore:
                 if not clean:
                     plant = randomise_plant(plant, rng, d.param_spread, d.battery_voltage)
                 self._env_plants[i] = plant
-                for name, arr in self._rand_arrays.items():
-                    source = plant if isinstance(plant, FirstOrderPlant) else plant.params
-                    arr[i] = getattr(source, name)
+                for name, value in plant.randomised_values().items():
+                    self._rand_arrays[name][i] = value
             if d.odometry_scale_error > 0:
                 e = d.odometry_scale_error
                 self.odo_scale[i] = 1.0 if clean else 1.0 + rng.uniform(-e, e, 3)
@@ -308,11 +297,7 @@ class BatchCore:
             self.plant = self._env_plants[0]
             return
         arrays = {k: v.copy() for k, v in self._rand_arrays.items()}
-        if isinstance(self.nominal_plant, FirstOrderPlant):
-            self.plant = dataclasses.replace(self.nominal_plant, **arrays)
-        else:
-            params = dataclasses.replace(self.nominal_plant.params, **arrays)
-            self.plant = dataclasses.replace(self.nominal_plant, params=params)
+        self.plant = self.nominal_plant.with_randomised_values(arrays)
 
     # ------------------------------------------------------------------ step
     def step(self, actions: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -479,10 +464,9 @@ class BatchCore:
         exact = not self.disturbances.encoder_quantisation
         c_prev = encoder_counts(self.wheel_prev, exact=exact)
         c_now = encoder_counts(wheels, exact=exact)
-        # a per-wheel calibration error (effective radius) scales the increments it sees
-        c_seen = c_prev + (c_now - c_prev) * self.odo_scale
-        displacement = odometry_displacement(c_prev, c_seen, self.params)
-        est = integrate_pose(self.est_pose, displacement, 1.0)
+        est, displacement = dead_reckoning(
+            self.est_pose, c_prev, c_now, self.params, scale=self.odo_scale
+        )
         self.wheel_prev = wheels.copy()
         clean = self.clean[:, None]
         self.measured_twist = np.where(clean, self.state[:, TWIST], displacement / self.config.dt)

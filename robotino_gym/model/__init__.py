@@ -18,6 +18,7 @@ from robotino_gym.model.kinematics import (
 )
 from robotino_gym.model.odometry import (
     LaserLocalisation,
+    dead_reckoning,
     encoder_counts,
     odometry_displacement,
     odometry_step,
@@ -62,6 +63,7 @@ __all__ = [
     "RobotinoParams",
     "body_to_world",
     "body_twist",
+    "dead_reckoning",
     "encoder_counts",
     "fit_first_order",
     "integrate_pose",

@@ -37,18 +37,42 @@ def encoder_counts(
 
 
 def odometry_displacement(
-    counts_prev: ArrayLike, counts_now: ArrayLike, params: RobotinoParams | None = None
+    counts_prev: ArrayLike,
+    counts_now: ArrayLike,
+    params: RobotinoParams | None = None,
+    scale: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Body-frame displacement ``(dx, dy, dphi)`` ``(..., 3)`` between two encoder readings.
 
     Count increments -> motor angles -> wheel travel ``r / i`` (2.7) -> ``T^-1`` (2.21).
-    Divided by the interval it is the measured mean body twist.
+    Divided by the interval it is the measured mean body twist. ``scale`` ``(..., 3)``: a
+    per-wheel calibration error, the true effective wheel radius over the one the odometry
+    assumes, which scales the increments it sees (``None``: calibrated).
     """
     p = RobotinoParams() if params is None else params
     increments = np.asarray(counts_now, dtype=float) - np.asarray(counts_prev, dtype=float)
+    if scale is not None:
+        increments = increments * np.asarray(scale, dtype=float)
     per_count = 2.0 * math.pi / p.encoder_resolution * p.wheel_radius / p.gear_ratio
     travel = increments * np.asarray(per_count, dtype=float)[..., None]
     return kinematics.body_twist(travel, p)
+
+
+def dead_reckoning(
+    pose_est: ArrayLike,
+    counts_prev: ArrayLike,
+    counts_now: ArrayLike,
+    params: RobotinoParams | None = None,
+    scale: ArrayLike | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Dead-reckoning update of ``pose_est`` ``(..., 3)`` from two encoder readings ``(..., 3)``.
+
+    The body displacement of :func:`odometry_displacement` (with its calibration ``scale``) is
+    driven along the arc of constant twist over the interval (the midpoint-heading rule with
+    its chord-length correction ``sinc(dphi / 2)``). Returns ``(pose, displacement)``.
+    """
+    displacement = odometry_displacement(counts_prev, counts_now, params, scale)
+    return kinematics.integrate_pose(pose_est, displacement, 1.0), displacement
 
 
 def odometry_step(
@@ -57,14 +81,8 @@ def odometry_step(
     counts_now: ArrayLike,
     params: RobotinoParams | None = None,
 ) -> NDArray[np.float64]:
-    """Dead-reckoning update of ``pose_est`` ``(..., 3)`` from two encoder readings ``(..., 3)``.
-
-    The body displacement of :func:`odometry_displacement` is driven along the arc of constant
-    twist over the interval (the midpoint-heading rule with its chord-length correction
-    ``sinc(dphi / 2)``).
-    """
-    displacement = odometry_displacement(counts_prev, counts_now, params)
-    return kinematics.integrate_pose(pose_est, displacement, 1.0)
+    """The pose of :func:`dead_reckoning` (calibrated odometry)."""
+    return dead_reckoning(pose_est, counts_prev, counts_now, params)[0]
 
 
 @dataclass(frozen=True)

@@ -65,9 +65,11 @@ def _pinned_source(dest: Path) -> Path:
 def _recorded_at_pin(request: pytest.FixtureRequest, names: tuple[str, ...]) -> dict:
     source = (ROOT / "tests" / "golden.py").read_bytes()
     key = hashlib.sha256(golden.PINNED.encode() + source + "\0".join(names).encode())
-    cache = Path(request.config.cache.mkdir("golden_rollouts")) / f"{key.hexdigest()[:24]}.npz"
+    tmp = Path(request.getfixturevalue("tmp_path"))
+    store = getattr(request.config, "cache", None)  # None with -p no:cacheprovider
+    folder = Path(store.mkdir("golden_rollouts")) if store is not None else tmp
+    cache = folder / f"{key.hexdigest()[:24]}.npz"
     if not cache.exists():
-        tmp = Path(request.getfixturevalue("tmp_path"))
         code = _pinned_source(tmp)
         out = tmp / "golden.npz"
         env = {**os.environ, "PYTHONPATH": str(code)}
@@ -80,7 +82,8 @@ def _recorded_at_pin(request: pytest.FixtureRequest, names: tuple[str, ...]) -> 
             check=False,
         )
         assert done.returncode == 0, done.stderr[-4000:]
-        shutil.copyfile(out, cache)
+        if cache != out:
+            shutil.copyfile(out, cache)
     with np.load(cache) as data:
         return {k: data[k] for k in data.files}
 

@@ -30,15 +30,12 @@ QUICK = (
     "PathFollowing-v1:kinematic:residual:none",
     "SplineTracking-v0:motor:voltage:none",
 )
-#: Cases whose difference from the pinned code is intended: case name -> reason.
-INTENDED: dict[str, str] = {
-    f"{env_id.split('/')[1]}:profile=curvature": (
-        "the curvature profile plans with the robot's limits from RobotinoParams (wheels "
-        "0.942 m/s, yaw 7.14 rad/s) instead of copies (1.0 m/s, 7.0 rad/s) that let it plan "
-        "wheel speeds up to 6 % above the limit"
-    )
-    for env_id in golden.ENV_IDS
-}
+#: Cases whose difference from the pinned code is intended: case name -> reason. None so far:
+#: the curvature profile now plans with the robot's limits from RobotinoParams (wheels
+#: 0.942 m/s, yaw 7.14 rad/s, instead of copies of 1.0 and 7.0), but in its golden cases
+#: (v_max 1, a_max 1, a_lat_max 0.5) the wheel limit never binds, so their rollouts are
+#: unchanged; tests/test_trajectory_profiles.py checks the limit where it binds.
+INTENDED: dict[str, str] = {}
 
 
 def _pinned_source(dest: Path) -> Path:

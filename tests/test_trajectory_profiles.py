@@ -297,6 +297,21 @@ def test_curvature_profile_each_bound_can_bind():
     np.testing.assert_allclose(np.minimum(other.speed_limit(s), 0.4 / worst), other.speed_limit(s))
 
 
+def test_curvature_profile_plans_within_the_robot_limits_by_default():
+    """The default limits are the robot's (RobotinoParams), not copies: where the wheels bind,
+    the planned wheel speeds reach the model's 0.942 m/s and no more (copies of 1.0 m/s and
+    7.0 rad/s once let the profile plan wheels 6 % faster than the robot can drive them)."""
+    from robotino_gym.model import RobotinoParams
+
+    p = RobotinoParams()
+    path = SplinePath(SLALOM)
+    profile = CurvatureLimitedProfile(path, 1.0, 5.0, a_lat_max=20.0)
+    assert profile.wheel_speed_max == float(p.max_wheel_speed)
+    assert profile.yaw_rate_max == float(p.max_yaw_rate)
+    used = check_bounds(profile, path)
+    assert 0.99 < used["wheel"] <= 1.0 + 1e-9
+
+
 def test_curvature_profile_on_a_thesis_reparametrised_path():
     path = SplinePath(INSERTION_TO_DELIVERY, reparam="thesis", intermediate_points=0)
     clp = CurvatureLimitedProfile(path, V_M, A_M)

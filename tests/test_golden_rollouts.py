@@ -88,15 +88,18 @@ def _recorded_at_pin(request: pytest.FixtureRequest, names: tuple[str, ...]) -> 
 def _check(request: pytest.FixtureRequest, names: tuple[str, ...]) -> None:
     want = _recorded_at_pin(request, names)
     got = golden.record(names)
+    failures = []
     for name in names:
         ends = len(want[f"{name}/single/end_step"]) + len(want[f"{name}/batch/final_at"])
-        assert ends > 0, f"{name}: no episode ended; the goldens must cover a reset"
+        if ends == 0:
+            failures.append(f"{name}: no episode ended; the goldens must cover a reset")
         mine = {k: v for k, v in want.items() if k.startswith(f"{name}/")}
         found = golden.differences(mine, got)
-        if name in INTENDED:
-            assert found, f"{name} is listed as intentionally different but matches"
-        else:
-            assert not found, f"{name} departs from the goldens:\n" + "\n".join(found[:20])
+        if name in INTENDED and not found:
+            failures.append(f"{name} is listed as intentionally different but matches")
+        elif name not in INTENDED and found:
+            failures.append(f"{name} departs from the goldens:\n  " + "\n  ".join(found[:20]))
+    assert not failures, "\n".join(failures)
 
 
 def test_quick_cases_match_the_goldens(request):

@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 from robotino_gym.control import (
     IDENTIFIED_K,
     IDENTIFIED_T,
+    THESIS_K_P,
     CascadeGains,
     cascade_twist_body,
     closed_loop_damping,
@@ -49,7 +50,7 @@ from robotino_gym.control import (
     design_gain,
 )
 from robotino_gym.envs.config import ACTIONS
-from robotino_gym.envs.core import Scales
+from robotino_gym.envs.core import Scales, observation_layout
 from robotino_gym.model import DiscretePID, FirmwareController, PIDState, RobotinoParams
 from robotino_gym.model.kinematics import wheel_speeds
 
@@ -65,8 +66,6 @@ __all__ = [
 
 #: Inner-loop laws of the voltage mode.
 INNER_LOOPS = ("pid", "firmware")
-#: Thesis' tuned outer-loop gain at dt = 0.02 s [1/s] (section 6.2).
-THESIS_K_P = 8.0
 #: Memory of the voltage-mode PID per robot: integral, derivative, previous error, per wheel.
 PID_STATE_SIZE = 9
 
@@ -155,11 +154,14 @@ def observation_parts(
     position errors beyond 10 ``max_deviation``, where the episode has already ended.
     """
     o = np.asarray(obs, dtype=float)
-    if o.ndim == 0 or o.shape[-1] < 9:
-        raise ValueError(f"obs must have shape (..., n) with n >= 9, got shape {o.shape}")
+    at = observation_layout(0, 0)  # the fields read here come before the preview points
+    n = at["measured_twist"].stop
+    if o.ndim == 0 or o.shape[-1] < n:
+        raise ValueError(f"obs must have shape (..., n) with n >= {n}, got shape {o.shape}")
     twist = scales.twist
-    error = o[..., 0:3] * np.array([scales.position, scales.position, np.pi])
-    return error, o[..., 3:6] * twist, o[..., 6:9] * twist
+    pose = slice(at["position_error"].start, at["heading_error"].stop)
+    error = o[..., pose] * np.array([scales.position, scales.position, np.pi])
+    return error, o[..., at["feedforward"]] * twist, o[..., at["measured_twist"]] * twist
 
 
 class CascadePolicy:

@@ -3,6 +3,7 @@
 from robotino_gym.control.cascade import (
     IDENTIFIED_K,
     IDENTIFIED_T,
+    THESIS_K_P,
     CascadeGains,
     body_frame_errors,
     cascade_twist_body,
@@ -15,6 +16,7 @@ from robotino_gym.control.cascade import (
 __all__ = [
     "IDENTIFIED_K",
     "IDENTIFIED_T",
+    "THESIS_K_P",
     "CascadeGains",
     "body_frame_errors",
     "cascade_twist_body",

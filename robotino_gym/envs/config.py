@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from robotino_gym.control.cascade import THESIS_K_P
 from robotino_gym.field.tracks import A_MAX_RANGE, V_MAX_RANGE
 
 PLANTS = ("kinematic", "first_order", "motor")
@@ -285,7 +286,7 @@ class EnvConfig:
     reparam: str = "exact"
     action: str = "twist"
     residual_scale: float = 0.2
-    k_p: float = 8.0
+    k_p: float = THESIS_K_P
     time_warp: float = 0.5
     preview_points: int = 5
     preview_time: float = 0.2

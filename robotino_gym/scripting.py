@@ -4,6 +4,7 @@ One implementation each of what every script needs around its own work:
 
 * :func:`build_parser` / :func:`parse_dataclass`: a command line from an ``Args`` dataclass, one
   ``--option`` per field with the field's docstring as its help (CleanRL's layout);
+  :func:`add_dataclass_options` puts a dataclass's options on a parser or an argument group;
 * :func:`git_info`, :func:`package_versions`, :func:`run_metadata`: what a result was made with;
 * :func:`canonical_env_id`, :func:`short_env_id`: the registered env ids and their short names;
 * :func:`pyplot`: matplotlib on a non-interactive backend;

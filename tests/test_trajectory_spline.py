@@ -412,17 +412,30 @@ def test_random_invalid_waypoints_raise(wp, row, col, bad):
 
 @pytest.mark.slow
 def test_timings():
-    # best of 25 (robust on a shared machine); unloaded medians are about 0.35 ms and 25 us
+    # against scipy's CubicSpline on the same waypoints, timed in the same run (best of 25):
+    # absolute times vary threefold between machines and loads, the ratios much less (here a
+    # build costs about 2.6 CubicSpline constructions, 100 headings about 6 CubicSpline
+    # derivative evaluations at 100 points)
     import timeit
+
+    from scipy.interpolate import CubicSpline
+
+    def best(fn, number):
+        return min(timeit.repeat(fn, number=number, repeat=25)) / number
 
     rng = np.random.default_rng(0)
     wp = np.cumsum(rng.uniform(0.3, 0.8, (8, 2)), axis=0)
-    build = min(timeit.repeat(lambda: SplinePath(wp), number=20, repeat=25)) / 20
+    knots = np.arange(len(wp), dtype=float)
+    build = best(lambda: SplinePath(wp), 20)
+    build_ref = best(lambda: CubicSpline(knots, wp, bc_type="natural"), 20)
     path = SplinePath(wp)
     s = np.linspace(0.0, path.length, 100)
-    evaluate = min(timeit.repeat(lambda: path.heading(s), number=200, repeat=25)) / 200
-    assert build < 1e-3
-    assert evaluate < 1e-4
+    spline = CubicSpline(knots, wp, bc_type="natural")
+    t = np.linspace(0.0, knots[-1], 100)
+    evaluate = best(lambda: path.heading(s), 200)
+    evaluate_ref = best(lambda: spline(t, 1), 200)
+    assert build < 6 * build_ref, (build, build_ref)
+    assert evaluate < 15 * evaluate_ref, (evaluate, evaluate_ref)
 
 
 def test_reversal_whose_stop_falls_on_a_table_sample_is_a_cusp():

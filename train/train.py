@@ -257,16 +257,6 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
         )
 
     own: list[BaseCallback] = [EpisodeMetricsCallback()]
-    if args.checkpoint_freq > 0:
-        own.append(
-            AtomicCheckpointCallback(
-                max(args.checkpoint_freq // cfg.n_envs, 1),
-                str(run_dir / CHECKPOINT_DIR),
-                CHECKPOINT_PREFIX,
-                save_replay_buffer=cfg.off_policy,
-                save_vecnormalize=normalize is not None,
-            )
-        )
     eval_env = None
     if args.eval_freq > 0:
         episodes, seed = args.eval_episodes, args.eval_seed
@@ -293,6 +283,19 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
                 max(args.eval_freq // cfg.n_envs, 1),
                 cfg.env_kwargs,
                 history=resume_history(run_dir, checkpoint.steps) if checkpoint else (),
+            )
+        )
+
+    # after the evaluation: a checkpoint at a step the evaluation shares is saved once that
+    # evaluation is logged, so a run resumed from it never lacks the evaluation at its step
+    if args.checkpoint_freq > 0:
+        own.append(
+            AtomicCheckpointCallback(
+                max(args.checkpoint_freq // cfg.n_envs, 1),
+                str(run_dir / CHECKPOINT_DIR),
+                CHECKPOINT_PREFIX,
+                save_replay_buffer=cfg.off_policy,
+                save_vecnormalize=normalize is not None,
             )
         )
 

@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from baselines.rollout import read_records
 from train import sweep as sw
 from train.sweep_storage import open_storage
 from train.train import Args as TrainArgs
@@ -129,7 +130,7 @@ def _check_grid_sweep(run_dir: Path, storage: str, study: str, report: Path) -> 
         assert cfg.env_kwargs["action"] == trial.params["action"]
         stats = json.loads((runs[0] / "train_stats.json").read_text())
         assert stats["timesteps"] == stats["session_timesteps"] == cfg.total_timesteps == 256
-        lines = sw.read_evaluations(runs[0] / "evaluations.jsonl")
+        lines = read_records(runs[0] / "evaluations.jsonl")
         assert [line["timesteps"] for line in lines] == [128, 256]
         value = max(line["agent"]["selection_score"] for line in lines)
         assert record["value"] == pytest.approx(value) == pytest.approx(trial.value)
@@ -306,7 +307,7 @@ def test_search_prunes_or_completes_and_reports_the_best(
         assert cfg.n_envs == 2 and cfg.hyperparams["n_steps"] == t["params"]["n_steps"]
         assert cfg.env_kwargs["clean_fraction"] == t["params"]["clean_fraction"]
         assert cfg.hyperparams["learning_rate"] == f"lin_{t['params']['learning_rate']:.6g}"
-        lines = sw.read_evaluations(run / "evaluations.jsonl")
+        lines = read_records(run / "evaluations.jsonl")
         assert t["intermediate"] == {
             str(line["timesteps"]): line["agent"]["selection_score"] for line in lines
         }
@@ -383,7 +384,7 @@ def test_a_killed_worker_s_trial_is_retried_from_its_checkpoint(
     assert f"resuming {run}" in out
     stats = json.loads((run / "train_stats.json").read_text())
     assert stats["timesteps"] == 1024 and 0 < stats["session_timesteps"] < 1024
-    steps = [line["timesteps"] for line in sw.read_evaluations(run / "evaluations.jsonl")]
+    steps = [line["timesteps"] for line in read_records(run / "evaluations.jsonl")]
     assert steps == [256, 512, 768, 1024]
     assert len(list((run / "monitor").glob("native_*"))) == 2  # two training sessions
 

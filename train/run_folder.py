@@ -49,6 +49,7 @@ import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+from baselines.rollout import read_records
 from robotino_gym.envs import EnvConfig
 from robotino_gym.envs.config import TASK_SOURCES
 from robotino_gym.io import atomic_path, atomic_write_text
@@ -233,13 +234,6 @@ def resume_history(run_dir: Path, steps: int) -> list[dict[str, Any]]:
     path = run_dir / EVAL_LOG
     if not path.is_file():
         return []
-    lines = []
-    for text in path.read_text().splitlines():
-        try:
-            line = json.loads(text)
-        except json.JSONDecodeError:  # a line cut by a crash
-            continue
-        if line["timesteps"] <= steps:
-            lines.append(line)
+    lines = [line for line in read_records(path) if line["timesteps"] <= steps]
     atomic_write_text(path, "".join(json.dumps(line) + "\n" for line in lines))
     return lines

@@ -75,6 +75,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from baselines.rollout import read_records
 from robotino_gym._optional import require
 from robotino_gym.envs import EnvConfig
 from robotino_gym.envs.config import TASK_SOURCES
@@ -577,7 +578,7 @@ class ReportEvaluations(BaseCallback):
         if size == self._size:
             return True
         self._size = size
-        lines = read_evaluations(self._log)
+        lines = read_records(self._log)
         for line in lines[self._reported :]:
             self.trial.report(_score(line), self.step_offset + int(line["timesteps"]))
             if self.trial.should_prune():
@@ -585,16 +586,6 @@ class ReportEvaluations(BaseCallback):
                 return False
         self._reported = len(lines)
         return True
-
-
-def read_evaluations(path: Path) -> list[dict[str, Any]]:
-    lines = []
-    for text in path.read_text().splitlines():
-        try:
-            lines.append(json.loads(text))
-        except json.JSONDecodeError:  # a line being written, or cut by a kill
-            break
-    return lines
 
 
 def _score(line: Mapping[str, Any]) -> float:
@@ -610,7 +601,7 @@ def find_run(trial_dir: Path, seed: int) -> Path | None:
 
 
 def run_value(run: Path) -> float:
-    lines = read_evaluations(run / EVAL_LOG) if (run / EVAL_LOG).is_file() else []
+    lines = read_records(run / EVAL_LOG)
     if not lines:
         raise ValueError(f"run {run} logged no evaluation (is timesteps < eval_freq?)")
     return max(_score(line) for line in lines)

@@ -103,11 +103,11 @@ DUTY_SCALE = 19  # battery / supply [-]
 # motor without slip: rates of the decoupled model (SPEC 3, step 4)
 A_TR = 20  # 1.5 beta / m_t [1/s]
 A_ROT = 21  # 3 l^2 beta / J_t [1/s]
-B_TR = 22  # gamma / m_t [m/s^2 per N/gamma]: acceleration per volt
-B_ROT = 23  # gamma / J_t
+B_TR = 22  # gamma / m_t [m/s^2 per V]: acceleration per volt
+B_ROT = 23  # gamma / J_t [rad/s^2 per V m]
 C_COR = 24  # m / m_t [-] (Coriolis)
 FC_TR = 25  # coulomb_force / m_t [m/s^2]
-FC_ROT = 26  # coulomb_force / J_t [1/s^2 per m]
+FC_ROT = 26  # coulomb_force / J_t [rad/s^2 per m]
 # motor with slip
 WHEEL_MASS = 27  # J_AS / r^2 [kg]
 BETA = 28  # [N s/m]
@@ -170,6 +170,7 @@ def plant_vector(plant) -> NDArray[np.float64]:
     elif code == MOTOR:
         entries += _motor_entries(plant)
     shapes = [np.shape(v)[:-1] if isinstance(k, slice) else np.shape(v) for k, v in entries]
+    shapes.append(p.batch_shape)
     vector = np.zeros((*np.broadcast_shapes(*shapes), PLANT_VECTOR_SIZE))
     for key, value in entries:
         vector[..., key] = value

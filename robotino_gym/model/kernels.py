@@ -632,7 +632,9 @@ def _box_solve(b1, b2, b3, diag, off, limit, iterations):
 
 @njit(cache=True)
 def step_rows(code, vectors, states, commands, voltage_input, dt, out) -> None:
-    """:func:`plant_step` for every row: ``vectors`` ``(B, P)``, ``states`` and ``out``
-    ``(B, S)``, ``commands`` ``(B, 3)``."""
+    """:func:`plant_step` for every row: ``vectors`` ``(B, P)`` (or ``(1, P)``, shared by all
+    rows), ``states`` and ``out`` ``(B, S)``, ``commands`` ``(B, 3)``."""
+    shared = vectors.shape[0] == 1
     for i in range(states.shape[0]):
-        plant_step(code, vectors[i], states[i], commands[i], voltage_input, dt, out[i])
+        p = vectors[0] if shared else vectors[i]
+        plant_step(code, p, states[i], commands[i], voltage_input, dt, out[i])

@@ -182,22 +182,25 @@ class _PlantBase:
     def _prepare(self, state, command, dt, name="command", check=True):
         """``state``, ``command`` and ``dt`` checked and broadcast against the per-robot
         constants; ``check=False`` (for callers that validated them) only broadcasts."""
-        batch = self._vector.shape[:-1]
         if not check:
             s, cmd = np.asarray(state, dtype=float), np.asarray(command, dtype=float)
         else:
             dt = _check_dt(dt)
             s = _check_state(state, self.state_size)
             cmd = check_vec3(name, command)
-        shape = np.broadcast_shapes(s.shape[:-1], cmd.shape[:-1], self.params.batch_shape, batch)
-        return np.broadcast_to(s, (*shape, s.shape[-1])), np.broadcast_to(cmd, (*shape, 3)), dt
+        lead, batch = s.shape[:-1], self._vector.shape[:-1]
+        if cmd.shape[:-1] != lead or (batch and batch != lead):
+            shape = np.broadcast_shapes(lead, cmd.shape[:-1], batch)
+            s, cmd = np.broadcast_to(s, (*shape, s.shape[-1])), np.broadcast_to(cmd, (*shape, 3))
+        return s, cmd, dt
 
     def _kernel_step(self, state, command, dt, check, voltage_input=False):
         """The new state by :func:`kernels.plant_step`, one robot per row."""
         name = "voltage" if voltage_input else "command"
         s, cmd, dt = self._prepare(state, command, dt, name=name, check=check)
-        size = s.shape[-1]
-        vectors = np.broadcast_to(self._vector, (*s.shape[:-1], kernels.PLANT_VECTOR_SIZE))
+        size, vectors = s.shape[-1], self._vector
+        if vectors.ndim > 1 and vectors.shape[:-1] != s.shape[:-1]:
+            vectors = np.broadcast_to(vectors, (*s.shape[:-1], kernels.PLANT_VECTOR_SIZE))
         out = np.empty(s.shape)
         kernels.step_rows(
             kernels.plant_code(self),

@@ -10,19 +10,19 @@ in millimetres.
 The pose-estimate metrics (:data:`ESTIMATE_METRICS`, :func:`estimate_metrics`) measure the same
 deviations on the robot's own pose estimate, from an episode's recorded trace.
 
-The accumulator is vectorised: its arrays have the batch shape of the environments it serves
-(``()`` for a single env, ``(N,)`` for a batch), so one implementation serves both.
+The running sums are updated by a compiled kernel of one robot (:func:`accumulate`), called from
+the environments' step for each robot; :func:`summary` turns them into the reported metrics.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-#: Keys of :func:`MetricsAccumulator.summary`, in report order, with their units.
+#: Keys of :func:`summary`, in report order, with their units.
 METRIC_UNITS: dict[str, str] = {
     "mse_path_mm2": "mm^2",
     "rms_path_error_mm": "mm",
@@ -88,78 +88,51 @@ ESTIMATE_METRICS = (
 #: Half-width of the arc-length window of :func:`estimate_metrics`' nearest-point search [m].
 ESTIMATE_SEARCH_WINDOW = 0.3
 
-#: The running sums of :class:`MetricsAccumulator`.
-SUMS = ("steps", "sum_sq_path", "max_path", "sum_sq_tracking", "max_tracking", "sum_sq_heading")
+#: The running sums of one episode's per-step errors, in the order :func:`accumulate` keeps
+#: them (SI units; the step count is the episode's).
+SUMS = ("sum_sq_path", "max_path", "sum_sq_tracking", "max_tracking", "sum_sq_heading")
+N_SUMS = len(SUMS)
 
 
-@dataclass
-class MetricsAccumulator:
-    """Running sums of one episode's per-step errors (or of a batch of episodes).
+@njit(cache=True)
+def accumulate(sums, i: int, start: int, path_deviation, tracking_error, heading_error) -> None:
+    """Add one step to the running sums ``sums[i, start : start + N_SUMS]``: path deviation
+    [m], tracking error [m], heading error [rad]."""
+    d, e, h = path_deviation, tracking_error, heading_error
+    sums[i, start] += d * d
+    sums[i, start + 1] = max(sums[i, start + 1], d)
+    sums[i, start + 2] += e * e
+    sums[i, start + 3] = max(sums[i, start + 3], e)
+    sums[i, start + 4] += h * h
 
-    Call :meth:`update` once per control step with the step's errors in SI units, :meth:`summary`
-    at the end, :meth:`reset` (with a mask for a batch) when an episode restarts.
-    """
 
-    shape: tuple[int, ...] = ()
-    steps: NDArray[np.int64] = field(init=False)
-    sum_sq_path: NDArray[np.float64] = field(init=False)
-    max_path: NDArray[np.float64] = field(init=False)
-    sum_sq_tracking: NDArray[np.float64] = field(init=False)
-    max_tracking: NDArray[np.float64] = field(init=False)
-    sum_sq_heading: NDArray[np.float64] = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.steps = np.zeros(self.shape, dtype=np.int64)
-        self.sum_sq_path = np.zeros(self.shape)
-        self.max_path = np.zeros(self.shape)
-        self.sum_sq_tracking = np.zeros(self.shape)
-        self.max_tracking = np.zeros(self.shape)
-        self.sum_sq_heading = np.zeros(self.shape)
-
-    def reset(self, mask: ArrayLike | None = None) -> None:
-        """Zero all sums, or only where ``mask`` is true."""
-        where = np.ones(self.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        for name in SUMS:
-            getattr(self, name)[where] = 0
-
-    def update(
-        self, path_deviation: ArrayLike, tracking_error: ArrayLike, heading_error: ArrayLike
-    ) -> None:
-        """Add one step: path deviation [m], tracking error [m], heading error [rad]."""
-        d = np.asarray(path_deviation, dtype=float)
-        e = np.asarray(tracking_error, dtype=float)
-        h = np.asarray(heading_error, dtype=float)
-        self.steps += 1
-        self.sum_sq_path += d * d
-        self.max_path = np.maximum(self.max_path, d)
-        self.sum_sq_tracking += e * e
-        self.max_tracking = np.maximum(self.max_tracking, e)
-        self.sum_sq_heading += h * h
-
-    def summary(
-        self,
-        goal_error: ArrayLike,
-        transport_time: ArrayLike,
-        planned_time: ArrayLike,
-        success: ArrayLike,
-        collision: ArrayLike,
-    ) -> dict[str, NDArray[np.float64]]:
-        """The episode's metrics (keys of :data:`METRIC_UNITS`), in mm, mm^2, deg and s."""
-        n = np.maximum(self.steps, 1)
-        mse_path = self.sum_sq_path / n
-        return {
-            "mse_path_mm2": mse_path * 1e6,
-            "rms_path_error_mm": np.sqrt(mse_path) * 1e3,
-            "max_path_error_mm": self.max_path * 1e3,
-            "goal_error_mm": np.asarray(goal_error, dtype=float) * 1e3,
-            "rms_tracking_error_mm": np.sqrt(self.sum_sq_tracking / n) * 1e3,
-            "max_tracking_error_mm": self.max_tracking * 1e3,
-            "rms_heading_error_deg": np.degrees(np.sqrt(self.sum_sq_heading / n)),
-            "transport_time_s": np.asarray(transport_time, dtype=float),
-            "planned_time_s": np.asarray(planned_time, dtype=float),
-            "success": np.asarray(success, dtype=float),
-            "collision": np.asarray(collision, dtype=float),
-        }
+def summary(
+    steps: ArrayLike,
+    sums: ArrayLike,
+    goal_error: ArrayLike,
+    transport_time: ArrayLike,
+    planned_time: ArrayLike,
+    success: ArrayLike,
+    collision: ArrayLike,
+) -> dict[str, NDArray[np.float64]]:
+    """The episode's metrics (keys of :data:`METRIC_UNITS`), in mm, mm^2, deg and s, from its
+    step count ``(...)`` and running sums ``(..., N_SUMS)`` (:func:`accumulate`)."""
+    n = np.maximum(np.asarray(steps), 1)
+    s = np.asarray(sums, dtype=float)
+    mse_path = s[..., 0] / n
+    return {
+        "mse_path_mm2": mse_path * 1e6,
+        "rms_path_error_mm": np.sqrt(mse_path) * 1e3,
+        "max_path_error_mm": s[..., 1] * 1e3,
+        "goal_error_mm": np.asarray(goal_error, dtype=float) * 1e3,
+        "rms_tracking_error_mm": np.sqrt(s[..., 2] / n) * 1e3,
+        "max_tracking_error_mm": s[..., 3] * 1e3,
+        "rms_heading_error_deg": np.degrees(np.sqrt(s[..., 4] / n)),
+        "transport_time_s": np.asarray(transport_time, dtype=float),
+        "planned_time_s": np.asarray(planned_time, dtype=float),
+        "success": np.asarray(success, dtype=float),
+        "collision": np.asarray(collision, dtype=float),
+    }
 
 
 def cvar(values: ArrayLike, alpha: float = 0.1) -> float:

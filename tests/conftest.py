@@ -9,9 +9,11 @@ from hypothesis import settings
 
 # CI runs every property test on the same examples (derandomized), so a red run can be
 # reproduced and a green one means the same thing each time; locally examples stay random.
-settings.register_profile("ci", derandomize=True, print_blob=True)
-if os.environ.get("CI"):
-    settings.load_profile("ci")
+# No per-example deadline: the first example that reaches a compiled kernel with new argument
+# types compiles it (or loads it from the cache), which takes far longer than the example.
+settings.register_profile("ci", derandomize=True, print_blob=True, deadline=None)
+settings.register_profile("local", deadline=None)
+settings.load_profile("ci" if os.environ.get("CI") else "local")
 
 
 #: A 1.2 m bend on the free lane: a track file's worth of evaluation that finishes in seconds.

@@ -9,6 +9,7 @@ import pytest
 import robotino_gym
 from robotino_gym.envs import EnvConfig
 from robotino_gym.envs.vector import SplineTrackingVectorEnv
+from robotino_gym.model.kernels import plant_vector
 
 IDS = robotino_gym.ENV_IDS
 V1 = [i for i in IDS if i.endswith("-v1")]
@@ -103,11 +104,12 @@ def test_half_clean_batch_mixes_per_robot():
     assert clean.any() and not clean.all()
     assert 0.3 < clean.mean() < 0.7
     assert [core.info(i)["clean"] for i in range(n)] == clean.tolist()
-    # clean robots: nominal plant, exact odometry scale
-    for name, arr in core._rand_arrays.items():
-        nominal = getattr(core.nominal_plant, name)
-        np.testing.assert_array_equal(arr[clean], np.broadcast_to(nominal, arr[clean].shape))
-        assert np.all(arr[~clean] != nominal)
+    # clean robots: nominal plant (its plant vector), exact odometry scale
+    nominal = plant_vector(core.nominal_plant)
+    np.testing.assert_array_equal(
+        core.plant_params[clean], np.broadcast_to(nominal, (clean.sum(), nominal.size))
+    )
+    assert np.all(np.any(core.plant_params[~clean] != nominal, axis=1))
     assert np.all(core.odo_scale[clean] == 1.0) and np.all(core.odo_scale[~clean] != 1.0)
     zero = np.zeros(envs.action_space.shape, dtype=np.float32)
     for _ in range(40):

@@ -14,11 +14,14 @@ quantities alone, which is what a policy that only sees the observation does.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from robotino_gym.model.kernels import wrap
 from robotino_gym.model.kinematics import world_to_body, wrap_angle
 from robotino_gym.model.params import IDENTIFIED_K, IDENTIFIED_T, RobotinoParams
 
@@ -127,9 +130,13 @@ def cascade_twist_body(
     """
     e = np.asarray(pose_error_body, dtype=float)
     ff = np.asarray(feedforward_body, dtype=float)
-    k = np.array([gains.k_p, gains.k_p, gains.heading_gain])
-    cmd = ff + k * e  # (4.8)-(4.10) in the body frame
-    return limit_twist(cmd, gains.max_speed, gains.max_yaw_rate)
+    e, ff = np.broadcast_arrays(e, ff)
+    out = np.empty(e.shape)
+    _cascade_rows(
+        e.reshape(-1, 3), ff.reshape(-1, 3), gains.k_p, gains.heading_gain, gains.max_speed,
+        gains.max_yaw_rate, out.reshape(-1, 3),
+    )  # fmt: skip
+    return out
 
 
 def body_frame_errors(
@@ -151,9 +158,50 @@ def body_frame_errors(
 def limit_twist(twist: ArrayLike, max_speed: float, max_yaw_rate: float) -> NDArray[np.float64]:
     """Scale the translational part to at most ``max_speed`` and clip the yaw rate."""
     twist = np.array(twist, dtype=float)
-    speed = np.hypot(twist[..., 0], twist[..., 1])
-    scale = np.minimum(1.0, max_speed / np.maximum(speed, 1e-300))
-    twist[..., 0] *= scale
-    twist[..., 1] *= scale
-    twist[..., 2] = np.clip(twist[..., 2], -max_yaw_rate, max_yaw_rate)
+    rows = twist.reshape(-1, 3)
+    for i in range(rows.shape[0]):
+        rows[i, 0], rows[i, 1], rows[i, 2] = limit(
+            rows[i, 0], rows[i, 1], rows[i, 2], max_speed, max_yaw_rate
+        )
     return twist
+
+
+# --- compiled kernels of one robot (the environments' residual action uses them) --------------
+@njit(cache=True)
+def limit(u: float, v: float, w: float, max_speed: float, max_yaw_rate: float):
+    """:func:`limit_twist` of one twist: ``(u, v, w)`` limited."""
+    scale = min(1.0, max_speed / max(math.hypot(u, v), 1e-300))
+    return u * scale, v * scale, min(max(w, -max_yaw_rate), max_yaw_rate)
+
+
+@njit(cache=True)
+def cascade_body(e0, e1, e2, f0, f1, f2, k_p, k_heading, max_speed, max_yaw_rate):
+    """:func:`cascade_twist_body` of one robot: ``ff + k_p e`` (4.8)-(4.10), limited."""
+    return limit(f0 + k_p * e0, f1 + k_p * e1, f2 + k_heading * e2, max_speed, max_yaw_rate)
+
+
+@njit(cache=True)
+def _cascade_rows(e, ff, k_p, k_heading, max_speed, max_yaw_rate, out):
+    for i in range(e.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = cascade_body(
+            e[i, 0], e[i, 1], e[i, 2], ff[i, 0], ff[i, 1], ff[i, 2], k_p, k_heading, max_speed,
+            max_yaw_rate,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def cascade_command(
+    x, y, phi, x_ref, y_ref, phi_ref, vx_ref, vy_ref, w_ref, k_p, k_heading, max_speed,
+    max_yaw_rate, du, dv, dw, out,
+):  # fmt: skip
+    """The residual action's command of one robot into ``out`` ``(3,)``: the cascade's command
+    from the measured pose ``(x, y, phi)`` and the reference pose and world velocity
+    (:func:`body_frame_errors`, :func:`cascade_twist_body`), plus the residual ``(du, dv, dw)``
+    (already scaled), limited again."""
+    c, s = math.cos(phi), math.sin(phi)
+    ex, ey, ephi = x_ref - x, y_ref - y, wrap(phi_ref - phi)
+    u, v, w = cascade_body(
+        c * ex + s * ey, -s * ex + c * ey, ephi, c * vx_ref + s * vy_ref, -s * vx_ref + c * vy_ref,
+        w_ref, k_p, k_heading, max_speed, max_yaw_rate,
+    )  # fmt: skip
+    out[0], out[1], out[2] = limit(u + du, v + dv, w + dw, max_speed, max_yaw_rate)

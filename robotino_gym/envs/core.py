@@ -1,7 +1,8 @@
 """Observation, action scaling and reward of the Robotino environments, as pure functions.
 
-Every function takes arrays with any leading batch shape, so the single environment and the batch
-environment share one implementation.
+The environments compute all of this per robot in their compiled step
+(:mod:`robotino_gym.envs.kernels`); the reward functions here are those kernels over arrays with
+any leading batch shape, for analysis and tests, and the observation's layout is named here once.
 """
 
 from __future__ import annotations
@@ -11,26 +12,29 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from robotino_gym.model.kinematics import wrap_angle
+from robotino_gym.envs import kernels
+from robotino_gym.envs.kernels import (
+    HEADING_KERNELS,
+    HEADING_SCALE,
+    OBS_BOUND,
+    POSITION_SCALE,
+    PREVIEW_SCALE,
+    REST_KERNEL,
+    TRACKING_KERNELS,
+)
 
-#: Absolute bound of every observation component (they are normalised to roughly [-1, 1]; the
-#: bound leaves room for large errors before the clip).
-OBS_BOUND = 10.0
-#: Scale of the preview points' body-frame offsets [m].
-PREVIEW_SCALE = 1.0
-#: Position error that costs one unit of the tracking reward per step [m].
-POSITION_SCALE = 0.02
-#: Heading error that costs one unit of the heading reward per step [rad].
-HEADING_SCALE = 0.05
-#: Widths of the exponential tracking kernels of the bounded reward [m]: the wide one gives a
-#: gradient while the robot is still centimetres away, the narrow ones reward millimetres.
-TRACKING_KERNELS = (0.01, 0.002)
-#: Widths of the bounded reward's heading kernels [rad].
-HEADING_KERNELS = (0.2, 0.02)
-#: Width of the bounded reward's rest kernel, in units of the robot's limits (0.01: 9.4 mm/s).
-REST_KERNEL = 0.01
+#: The observation's bound, the preview points' scale and the reward's scales, defined with the
+#: kernels that use them (:mod:`robotino_gym.envs.kernels`): ``OBS_BOUND`` bounds every
+#: observation component (normalised to roughly [-1, 1], with room for large errors before the
+#: clip); ``PREVIEW_SCALE`` [m] scales the preview points' body-frame offsets;
+#: ``POSITION_SCALE`` [m] and ``HEADING_SCALE`` [rad] are the errors that cost one unit of the
+#: cost reward's tracking and heading terms per step; ``TRACKING_KERNELS`` [m] and
+#: ``HEADING_KERNELS`` [rad] the widths of the bounded reward's exponential kernels (the wide one
+#: gives a gradient while the robot is still centimetres away, the narrow ones reward
+#: millimetres); ``REST_KERNEL`` the width of its rest kernel in units of the robot's limits
+#: (0.01: 9.4 mm/s).
 #: The bounded reward's per-step terms, each in [0, 1] (see :func:`bounded_reward_terms`).
-BOUNDED_STEP_TERMS = ("tracking", "precision", "heading", "rest", "smoothness")
+BOUNDED_STEP_TERMS = kernels.BOUNDED_TERMS[: kernels.N_BOUNDED_STEP]
 
 
 @dataclass(frozen=True)
@@ -47,9 +51,9 @@ class Scales:
 
 
 #: The observation frame, field by field in order: name and length (``K``: preview points,
-#: ``n``: action length). :func:`build_observation` writes it, :func:`observation_layout` gives
-#: its slices to readers of observations, and the env docstring's table describes it (a test
-#: checks that the table's indices agree).
+#: ``n``: action length). :func:`robotino_gym.envs.kernels.write_frame` writes it,
+#: :func:`observation_layout` gives its slices to readers of observations, and the env
+#: docstring's table describes it (a test checks that the table's indices agree).
 OBSERVATION_FIELDS: tuple[tuple[str, str], ...] = (
     ("position_error", "2"),  # reference minus estimated position, body frame / max_deviation
     ("heading_error", "1"),  # reference minus estimated heading, wrapped / pi
@@ -82,78 +86,6 @@ def observation_size(preview_points: int, action_dim: int) -> int:
     return observation_layout(preview_points, action_dim)["previous_action"].stop
 
 
-def build_observation(
-    est_pose: NDArray,
-    measured_twist: NDArray,
-    ref_pose: NDArray,
-    ref_velocity: NDArray,
-    preview_poses: NDArray,
-    path_error: NDArray,
-    progress: NDArray,
-    prev_action: NDArray,
-    scales: Scales,
-) -> NDArray[np.float32]:
-    """The normalised observation vector.
-
-    Parameters
-    ----------
-    est_pose, ref_pose:
-        ``(..., 3)`` estimated and reference world pose.
-    measured_twist:
-        ``(..., 3)`` measured body twist.
-    ref_velocity:
-        ``(..., 3)`` reference world velocity and yaw rate (feed-forward).
-    preview_poses:
-        ``(..., K, 3)`` upcoming reference poses.
-    path_error:
-        ``(..., 2)`` signed lateral offset from the path (left positive) [m] and heading error
-        to the path tangent [rad], at the estimated pose.
-    progress:
-        ``(...,)`` fraction of the reference done, 0 to 1.
-    prev_action:
-        ``(..., n)`` previous action in [-1, 1].
-    """
-    k = preview_poses.shape[-2]
-    n_act = prev_action.shape[-1]
-    at = observation_layout(k, n_act)
-    out = np.empty((*est_pose.shape[:-1], at["previous_action"].stop))
-    phi = est_pose[..., 2]
-    c, sn = np.cos(phi), np.sin(phi)
-    inv_pos = 1.0 / scales.position
-    inv_v = 1.0 / scales.speed
-    inv_w = 1.0 / scales.yaw_rate
-    # pose error in the body frame (2.4)
-    dx = ref_pose[..., 0] - est_pose[..., 0]
-    dy = ref_pose[..., 1] - est_pose[..., 1]
-    i = at["position_error"].start
-    out[..., i] = (c * dx + sn * dy) * inv_pos
-    out[..., i + 1] = (c * dy - sn * dx) * inv_pos
-    out[..., at["heading_error"].start] = wrap_angle(ref_pose[..., 2] - phi) / np.pi
-    # feed-forward and measured twist
-    vx, vy = ref_velocity[..., 0], ref_velocity[..., 1]
-    i = at["feedforward"].start
-    out[..., i] = (c * vx + sn * vy) * inv_v
-    out[..., i + 1] = (c * vy - sn * vx) * inv_v
-    out[..., i + 2] = ref_velocity[..., 2] * inv_w
-    i = at["measured_twist"].start
-    out[..., i : i + 2] = measured_twist[..., :2] * inv_v
-    out[..., i + 2] = measured_twist[..., 2] * inv_w
-    # preview points relative to the robot, body frame
-    px = preview_poses[..., 0] - est_pose[..., 0, None]
-    py = preview_poses[..., 1] - est_pose[..., 1, None]
-    cc, ss = c[..., None], sn[..., None]
-    i, end = at["preview"].start, at["preview"].stop
-    out[..., i:end:3] = (cc * px + ss * py) / PREVIEW_SCALE
-    out[..., i + 1 : end : 3] = (cc * py - ss * px) / PREVIEW_SCALE
-    out[..., i + 2 : end : 3] = wrap_angle(preview_poses[..., 2] - phi[..., None]) / np.pi
-    out[..., at["lateral_offset"].start] = path_error[..., 0] * inv_pos
-    out[..., at["path_heading_error"].start] = path_error[..., 1] / np.pi
-    out[..., at["progress"].start] = progress
-    out[..., at["previous_action"]] = prev_action
-    np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
-    return out.astype(np.float32)
-
-
 def reward_terms(
     tracking_error: NDArray,
     heading_error: NDArray,
@@ -177,18 +109,36 @@ def reward_terms(
     the control steps left until the time limit at ``step_cost`` each (see
     :func:`step_cost_bound`), else 0.
     """
-    e = np.asarray(tracking_error, dtype=float)
-    failed = np.asarray(failure, dtype=bool)
-    return {
-        "tracking": -e / POSITION_SCALE,
-        "heading": -np.abs(heading_error) / HEADING_SCALE,
-        "action_rate": -np.mean((action - prev_action) ** 2, axis=-1),
-        "progress": np.asarray(progress_delta, dtype=float),
-        "time": -np.broadcast_to(np.asarray(time_fraction, dtype=float), e.shape).copy(),
-        "success": np.asarray(success, dtype=float),
-        "failure": -failed.astype(float),
-        "forfeit": np.where(failed, -np.asarray(steps_left, dtype=float) * step_cost, 0.0),
-    }
+    change = _mean_square_change(action, prev_action)
+    forfeit = np.asarray(steps_left, dtype=float) * np.asarray(step_cost, dtype=float)
+    values = np.broadcast_arrays(
+        *(np.asarray(x, dtype=float) for x in (tracking_error, heading_error, change)),
+        *(np.asarray(x, dtype=float) for x in (progress_delta, time_fraction)),
+        *(np.asarray(x, dtype=bool) for x in (success, failure)),
+        forfeit,
+    )
+    out = np.empty((*values[0].shape, len(kernels.COST_TERMS)))
+    rows = out.reshape(-1, len(kernels.COST_TERMS))
+    for n, i in enumerate(np.ndindex(values[0].shape)):
+        e, e_phi, change_i, progress, fraction, success_i, failed_i, forfeit_i = (
+            x[i] for x in values
+        )
+        kernels.cost_terms(float(e), float(e_phi), float(change_i), float(progress),
+                           float(fraction), bool(success_i), bool(failed_i), float(forfeit_i),
+                           rows, n)  # fmt: skip
+    return {name: out[..., k] for k, name in enumerate(kernels.COST_TERMS)}
+
+
+def _mean_square_change(action: NDArray, prev_action: NDArray) -> NDArray[np.float64]:
+    """``mean((a - a_prev)^2)`` over the last axis (the kernels' own)."""
+    a, prev = np.broadcast_arrays(np.asarray(action, float), np.asarray(prev_action, float))
+    out = np.empty(a.shape[:-1])
+    rows = np.ascontiguousarray(a).reshape(-1, a.shape[-1])
+    prev_rows = np.ascontiguousarray(prev).reshape(-1, a.shape[-1])
+    flat = out.reshape(-1)
+    for i in range(flat.shape[0]):
+        flat[i] = kernels.mean_square_change(rows, prev_rows, i, a.shape[-1])
+    return out
 
 
 def step_cost_bound(
@@ -203,13 +153,12 @@ def step_cost_bound(
     costs it avoids are at most this bound, and the success and progress terms it gives up are
     not negative.
     """
-    bounds: dict[str, float | NDArray[np.float64]] = {
-        "tracking": max_deviation / POSITION_SCALE,
-        "heading": np.pi / HEADING_SCALE,
-        "action_rate": 4.0,
-        "time": np.asarray(time_fraction, dtype=float),
-    }
-    return np.asarray(sum(max(weights[k], 0.0) * b for k, b in bounds.items()), dtype=float)
+    vector = np.array([float(weights.get(k, 0.0)) for k in kernels.COST_TERMS])
+    fraction = np.asarray(time_fraction, dtype=float)
+    out = np.empty(fraction.shape)
+    for i in np.ndindex(fraction.shape):
+        out[i] = kernels.step_cost_bound(vector, float(max_deviation), float(fraction[i]))
+    return out
 
 
 def bounded_reward_terms(
@@ -242,20 +191,21 @@ def bounded_reward_terms(
       left until the time limit could have earned (``step_max``: the sum of the per-step terms'
       weights), so arriving and stopping never pays less than hovering to the time limit.
     """
-    e = np.asarray(tracking_error, dtype=float)
-    e_phi = np.abs(np.asarray(heading_error, dtype=float))
-    rest = np.exp(-np.asarray(speed, dtype=float) / REST_KERNEL)
-    return {
-        "tracking": np.clip(1.0 - e / max_deviation, 0.0, 1.0),
-        "precision": np.mean([np.exp(-e / w) for w in TRACKING_KERNELS], axis=0),
-        "heading": np.mean([np.exp(-e_phi / w) for w in HEADING_KERNELS], axis=0),
-        "rest": np.where(np.asarray(ended, dtype=bool), rest, 1.0),
-        "smoothness": 1.0 - np.mean((action - prev_action) ** 2, axis=-1) / 4.0,
-        "progress": np.asarray(progress_delta, dtype=float),
-        "completion": np.where(
-            np.asarray(success, dtype=bool), np.asarray(steps_left, dtype=float) * step_max, 0.0
-        ),
-    }
+    change = _mean_square_change(action, prev_action)
+    bonus = np.asarray(steps_left, dtype=float) * np.asarray(step_max, dtype=float)
+    values = np.broadcast_arrays(
+        np.asarray(tracking_error, float), np.asarray(heading_error, float),
+        np.asarray(speed, float), np.asarray(ended, bool), change,
+        np.asarray(progress_delta, float), np.asarray(success, bool), bonus,
+    )  # fmt: skip
+    out = np.empty((*values[0].shape, len(kernels.BOUNDED_TERMS)))
+    rows = out.reshape(-1, len(kernels.BOUNDED_TERMS))
+    for n, i in enumerate(np.ndindex(values[0].shape)):
+        e, e_phi, v, ended_i, change_i, progress, success_i, bonus_i = (x[i] for x in values)
+        kernels.bounded_terms(float(e), float(e_phi), float(v), bool(ended_i), float(change_i),
+                              float(progress), float(max_deviation), bool(success_i),
+                              float(bonus_i), rows, n)  # fmt: skip
+    return {name: out[..., k] for k, name in enumerate(kernels.BOUNDED_TERMS)}
 
 
 def bounded_step_max(weights: dict[str, float]) -> float:
@@ -263,16 +213,17 @@ def bounded_step_max(weights: dict[str, float]) -> float:
     return float(sum(max(weights[k], 0.0) for k in BOUNDED_STEP_TERMS))
 
 
-def total_reward(terms: dict[str, NDArray], weights: dict[str, float]) -> NDArray[np.float64]:
-    """Weighted sum of reward terms."""
-    total: float | NDArray[np.float64] = 0.0
-    for name, value in terms.items():
-        total = total + weights[name] * value
-    return np.asarray(total, dtype=float)
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 def check_action(action: object, shape: tuple[int, ...]) -> NDArray[np.float64]:
-    """Validate an action: right shape, finite; finite values outside [-1, 1] are clipped."""
+    """Validate an action: right shape, finite; finite values outside [-1, 1] are clipped.
+
+    Returns a new float64 array of ``shape``."""
+    if type(action) is np.ndarray and action.shape == shape and action.dtype in _FLOATS:
+        out = np.empty(shape)
+        if kernels.clip_action(action, out):  # the common case, in one compiled pass
+            return out
     try:
         a = np.asarray(action)
     except (TypeError, ValueError) as exc:
@@ -285,3 +236,24 @@ def check_action(action: object, shape: tuple[int, ...]) -> NDArray[np.float64]:
     if not np.all(np.isfinite(a)):
         raise ValueError(f"action must be finite (no NaN or inf), got {a}")
     return np.clip(a, -1.0, 1.0)
+
+
+__all__ = [
+    "BOUNDED_STEP_TERMS",
+    "HEADING_KERNELS",
+    "HEADING_SCALE",
+    "OBSERVATION_FIELDS",
+    "OBS_BOUND",
+    "POSITION_SCALE",
+    "PREVIEW_SCALE",
+    "REST_KERNEL",
+    "TRACKING_KERNELS",
+    "Scales",
+    "bounded_reward_terms",
+    "bounded_step_max",
+    "check_action",
+    "observation_layout",
+    "observation_size",
+    "reward_terms",
+    "step_cost_bound",
+]

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 from robotino_gym.envs import core
 from robotino_gym.envs.batch import BatchCore
 from robotino_gym.envs.config import RENDER_MODES, EnvConfig
+from robotino_gym.envs.kernels import I_DONE
 from robotino_gym.envs.tasks import Episode, TaskSource
 from robotino_gym.model import RobotinoParams
 
@@ -96,17 +97,19 @@ class RobotinoEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         if not self._started:
             raise gym.error.ResetNeeded("call reset() before step()")
-        if self.core.done[0]:
+        c = self.core
+        if c.ints[0, I_DONE]:
             raise gym.error.ResetNeeded("the episode has ended; call reset() before step()")
-        a = core.check_action(action, (self.action_dim,))
-        obs, reward, terminated, truncated = self.core.step(a[None])
-        self._trail.append(self.core.pose[0, :2].copy())
-        info = self.core.info(0)
-        if terminated[0] or truncated[0]:
+        a = core.check_action(action, (self.action_dim,)).reshape(1, -1)
+        obs, reward, terminated, truncated = c.step_single(a)
+        info = c.info(0)
+        if terminated or truncated:
             info["episode_metrics"] = self.episode_metrics()
-        if self.render_mode == "human":
-            self.render()
-        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+        if self.render_mode is not None:
+            self._trail.append(c.state[0, :2].copy())
+            if self.render_mode == "human":
+                self.render()
+        return obs, reward, terminated, truncated, info
 
     def episode_metrics(self) -> dict[str, float]:
         """The current episode's metrics (see :mod:`robotino_gym.metrics`)."""

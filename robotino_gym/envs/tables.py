@@ -7,8 +7,9 @@ grid points are reproduced exactly and the interpolation error between them is o
 ``h^4``: on the packaged tracks below 2e-6 m and 2e-4 rad for the path at its 2 cm spacing,
 below 1e-7 m and 5e-5 rad for the reference pose between control steps; see
 ``tests/test_envs_tables.py``). The tables are padded arrays with one row per
-episode, so a batch of robots on different tasks is served by a few fancy-indexing operations and
-one code path serves the single and the batch environment.
+episode (a row's metadata in ``meta``, its sample counts in ``counts``, its obstacles in
+``boxes``), read by the compiled kernels of :mod:`robotino_gym.envs.kernels` for one robot at a
+time, so one code path serves the single and the batch environment.
 """
 
 from __future__ import annotations
@@ -17,37 +18,15 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numba import njit
+from numpy.typing import ArrayLike, NDArray
 
+from robotino_gym.envs import kernels
 from robotino_gym.envs.tasks import Episode
 from robotino_gym.field import Boxes
-from robotino_gym.field.geometry import wall_distance
 
 #: Arc-length spacing of the path table [m].
 PATH_SPACING = 0.02
-
-
-def hermite(
-    p0: NDArray, m0: NDArray, p1: NDArray, m1: NDArray, u: NDArray, h: float | NDArray
-) -> tuple[NDArray, NDArray]:
-    """Cubic Hermite interpolation and its derivative.
-
-    ``p0, p1`` values and ``m0, m1`` derivatives (per unit of the parameter) at the ends of an
-    interval of length ``h``; ``u`` in [0, 1] the position in it (broadcast against the values'
-    trailing axes by the caller). Returns the value and the derivative per unit of the parameter.
-    """
-    u2 = u * u
-    u3 = u2 * u
-    h00 = 2 * u3 - 3 * u2 + 1
-    h10 = u3 - 2 * u2 + u
-    h01 = -2 * u3 + 3 * u2
-    h11 = u3 - u2
-    value = h00 * p0 + h10 * h * m0 + h01 * p1 + h11 * h * m1
-    d00 = 6 * u2 - 6 * u
-    d10 = 3 * u2 - 4 * u + 1
-    d11 = 3 * u2 - 2 * u
-    slope = (d00 * p0 - d00 * p1) / h + d10 * m0 + d11 * m1
-    return value, slope
 
 
 @dataclass
@@ -74,19 +53,50 @@ class EpisodeTables:
         self.ref = np.zeros((r, 2, 6))
         self.path = np.zeros((r, 2, 6))
         self.coef = np.zeros((r, 1, 4, 3))
-        self.n_ref = np.ones(r, dtype=np.int64)  # valid samples per row
-        self.n_path = np.full(r, 2, dtype=np.int64)
-        self.spacing = np.ones(r)
-        self.length = np.ones(r)
-        self.duration = np.ones(r)
-        self.goal = np.zeros((r, 2))
-        self.side = np.full(r, 5.6)
-        self.path_clearance = np.zeros(r)  # least distance of the path to an obstacle [m]
-        self.box_centers = np.zeros((r, self.n_boxes, 2))
-        self.box_half = np.zeros((r, self.n_boxes, 2))
-        self.box_cos = np.ones((r, self.n_boxes))
-        self.box_sin = np.zeros((r, self.n_boxes))
+        # valid reference and path samples per row (kernels.N_REF, N_PATH)
+        self.counts = np.ones((r, 2), dtype=np.int64)
+        self.counts[:, kernels.N_PATH] = 2
+        self.meta = np.ones((r, len(kernels.META_FIELDS)))  # columns: kernels.META_FIELDS
+        self.meta[:, kernels.M_SIDE] = 5.6
+        self.meta[:, kernels.M_CLEARANCE] = 0.0
+        self.meta[:, kernels.M_GOAL_X : kernels.M_GOAL_Y + 1] = 0.0
+        # rectangles: centre, half sizes, cos and sin of the angle (kernels.B_CX, ...)
+        self.boxes = np.zeros((r, self.n_boxes, 6))
+        self.boxes[..., kernels.B_COS] = 1.0
         self.episodes: list[Episode | None] = [None] * r
+
+    # views of the per-row columns
+    @property
+    def n_ref(self) -> NDArray[np.int64]:
+        return self.counts[:, kernels.N_REF]
+
+    @property
+    def n_path(self) -> NDArray[np.int64]:
+        return self.counts[:, kernels.N_PATH]
+
+    @property
+    def spacing(self) -> NDArray[np.float64]:
+        """Arc-length spacing of each row's path table [m]."""
+        return self.meta[:, kernels.M_SPACING]
+
+    @property
+    def length(self) -> NDArray[np.float64]:
+        """Path length of each row [m]."""
+        return self.meta[:, kernels.M_LENGTH]
+
+    @property
+    def duration(self) -> NDArray[np.float64]:
+        """Planned duration of each row's reference [s]."""
+        return self.meta[:, kernels.M_DURATION]
+
+    @property
+    def path_clearance(self) -> NDArray[np.float64]:
+        """Least distance of each row's path to an obstacle [m]."""
+        return self.meta[:, kernels.M_CLEARANCE]
+
+    @property
+    def goal(self) -> NDArray[np.float64]:
+        return self.meta[:, kernels.M_GOAL_X : kernels.M_GOAL_Y + 1]
 
     # ------------------------------------------------------------------ writing
     def write(self, row: int, episode: Episode) -> None:
@@ -117,11 +127,11 @@ class EpisodeTables:
         self.duration[row] = reference.duration
         self.goal[row] = path.position(path.length)
         boxes: Boxes = field.boxes
-        self.box_centers[row] = boxes.centers
-        self.box_half[row] = boxes.half
-        self.box_cos[row] = boxes.cos
-        self.box_sin[row] = boxes.sin
-        self.side[row] = field.side
+        self.boxes[row, :, kernels.B_CX : kernels.B_CY + 1] = boxes.centers
+        self.boxes[row, :, kernels.B_HX : kernels.B_HY + 1] = boxes.half
+        self.boxes[row, :, kernels.B_COS] = boxes.cos
+        self.boxes[row, :, kernels.B_SIN] = boxes.sin
+        self.meta[row, kernels.M_SIDE] = field.side
         # the distance to obstacles is 1-Lipschitz along the path: between samples h apart it
         # is at least the samples' minimum minus h / 2
         d = field.clearance(self.path[row, :m, :2])[0]
@@ -145,109 +155,91 @@ class EpisodeTables:
             self.coef = coef
 
     # ------------------------------------------------------------------ reading
-    def reference_at(self, rows: NDArray, tau: NDArray) -> tuple[NDArray, NDArray]:
-        """Reference pose and world velocity ``(..., 3)`` at reference times ``tau``.
+    # The environments read the tables in their compiled step (robotino_gym.envs.kernels);
+    # these are the same kernels over arrays of queries, for analysis and tests.
+    def reference_at(self, rows: ArrayLike, tau: ArrayLike) -> tuple[NDArray, NDArray]:
+        """Reference pose and world velocity ``(..., 3)`` at reference times ``tau``
+        (:func:`robotino_gym.envs.kernels.reference_at`; ``rows`` and ``tau`` broadcast)."""
+        r, t = np.broadcast_arrays(np.asarray(rows, dtype=np.int64), np.asarray(tau, dtype=float))
+        out = np.empty((*r.shape, 6))
+        _reference_rows(self.ref, self.n_ref, self.dt, r.ravel(), t.ravel(), out.reshape(-1, 6))
+        return out[..., :3], out[..., 3:]
 
-        ``rows`` and ``tau`` broadcast (e.g. ``rows[:, None]`` with a ``(N, K)`` preview grid).
-        Times beyond the end give the goal at rest. Grid times read the table directly; between
-        grid points the pose is the Hermite cubic of pose and velocity, the velocity linear.
-        """
-        x = np.asarray(tau, dtype=float) / self.dt
-        k = np.rint(x)
-        on_grid = np.abs(x - k) < 1e-6
-        x = np.where(on_grid, k, x)
-        cap = self.ref.shape[1]
-        flat = self.ref.reshape(-1, 6)
-        j = np.clip(np.floor(x).astype(np.int64), 0, self.n_ref[rows] - 1)
-        base = np.asarray(rows) * cap
-        a = np.take(flat, base + j, axis=0)  # take: a faster gather than fancy indexing
-        if np.all(on_grid):
-            return a[..., :3], a[..., 3:]
-        u = np.clip(x - j, 0.0, 1.0)[..., None]
-        b = np.take(flat, base + np.minimum(j + 1, cap - 1), axis=0)
-        pose, _ = hermite(a[..., :3], a[..., 3:], b[..., :3], b[..., 3:], u, self.dt)
-        vel = a[..., 3:] + u * (b[..., 3:] - a[..., 3:])
-        return pose, vel
-
-    def _cubics(self, rows: NDArray, j: NDArray) -> NDArray:
-        """The ``(..., 4, 3)`` coefficients of interval ``j`` of each row."""
-        cap = self.coef.shape[1]
-        return np.take(self.coef.reshape(-1, 4, 3), np.asarray(rows) * cap + j, axis=0)
-
-    def path_at(self, rows: NDArray, s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        """Path position ``(..., 2)``, heading ``(...)`` and unit tangent ``(..., 2)`` at ``s``.
-
-        ``s`` is clamped to ``[0, length]``; ``rows`` broadcasts against ``s``.
-        """
-        j, u = self._interval(rows, s)
-        value, slope = _horner(self._cubics(rows, j), u)
-        tangent = slope[..., :2]
-        tangent = tangent / np.sqrt(np.sum(tangent * tangent, axis=-1, keepdims=True))
-        return value[..., :2], value[..., 2], tangent
-
-    def _interval(self, rows: NDArray, s: NDArray) -> tuple[NDArray, NDArray]:
-        h = self.spacing[rows]
-        x = np.clip(np.asarray(s, dtype=float), 0.0, self.length[rows]) / h
-        j = np.minimum(np.floor(x).astype(np.int64), self.n_path[rows] - 2)
-        return j, x - j
+    def path_at(self, rows: ArrayLike, s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+        """Path position ``(..., 2)``, heading ``(...)`` and unit tangent ``(..., 2)`` at ``s``,
+        clamped to ``[0, length]`` (:func:`robotino_gym.envs.kernels.path_at`)."""
+        r, q = np.broadcast_arrays(np.asarray(rows, dtype=np.int64), np.asarray(s, dtype=float))
+        out = np.empty((*r.shape, 5))
+        _path_rows(self.coef, self.meta, self.counts, r.ravel(), q.ravel(), out.reshape(-1, 5))
+        return out[..., :2], out[..., 2], out[..., 3:]
 
     def project(
-        self, rows: NDArray, points: NDArray, s_guess: NDArray, window: float
+        self, rows: ArrayLike, points: ArrayLike, s_guess: ArrayLike, window: float
     ) -> tuple[NDArray, NDArray]:
-        """Nearest path point to ``points`` ``(N, 2)``, continued from ``s_guess``.
-
-        Newton steps on ``g(s) = <c(s) - p, c'(s)> = 0`` starting at ``s_guess``, each limited to
-        ``window`` [m] so the search stays on the local branch of a self-crossing path (the
-        caller passes last step's arc length; a robot moves a few centimetres per step).
-        Returns the arc length ``(N,)`` and the distance ``(N,)``.
-        """
-        h = self.spacing[rows]
-        length = self.length[rows]
-        s = np.clip(np.asarray(s_guess, dtype=float), 0.0, length)
-        px, py = points[:, 0], points[:, 1]
-        for _ in range(2):
-            j, u = self._interval(rows, s)
-            c = self._cubics(rows, j)[..., :2]
-            value, d1 = _horner(c, u)
-            d2 = 2.0 * c[:, 2] + 6.0 * c[:, 3] * u[:, None]
-            rx, ry = value[:, 0] - px, value[:, 1] - py
-            g = rx * d1[:, 0] + ry * d1[:, 1]
-            speed2 = d1[:, 0] ** 2 + d1[:, 1] ** 2
-            # beyond the centre of curvature g is not convex: fall back to a gradient step
-            dg = np.maximum(speed2 + rx * d2[:, 0] + ry * d2[:, 1], 0.2 * speed2)
-            du = np.clip(-g / dg, -window / h, window / h)
-            s_new = np.clip(s + du * h, 0.0, length)
-            du = (s_new - s) / h
-            s = s_new
-        # the point at the last step's result, to first order in the last (tiny) correction
-        x = value[:, 0] + d1[:, 0] * du - px
-        y = value[:, 1] + d1[:, 1] * du - py
-        return s, np.hypot(x, y)
+        """Nearest path point to ``points`` ``(N, 2)``, continued from ``s_guess`` ``(N,)``,
+        Newton steps limited to ``window`` [m] (:func:`robotino_gym.envs.kernels.project`).
+        Returns the arc length ``(N,)`` and the distance ``(N,)``."""
+        p = np.asarray(points, dtype=float)
+        n = p.shape[0]
+        r = np.broadcast_to(np.asarray(rows, dtype=np.int64), (n,))
+        guess = np.broadcast_to(np.asarray(s_guess, dtype=float), (n,))
+        out = np.empty((n, 2))
+        _project_rows(self.coef, self.meta, self.counts, r, p, guess, float(window), out)
+        return out[:, 0], out[:, 1]
 
     def collides(
-        self, rows: NDArray, points: NDArray, deviation: NDArray, radius: float
+        self, rows: ArrayLike, points: ArrayLike, deviation: ArrayLike, radius: float
     ) -> NDArray[np.bool_]:
         """Whether a disk of ``radius`` at ``points`` ``(N, 2)`` touches an obstacle of its row's
         field. ``deviation`` ``(N,)`` is each point's distance from its path: a point closer to
         the path than the path's clearance minus ``radius`` cannot collide (triangle
         inequality), so only the others are checked against the rectangles and walls."""
-        hit = np.zeros(len(points), dtype=bool)
-        near = np.flatnonzero(deviation > self.path_clearance[rows] - radius)
-        if near.size:
-            r = np.asarray(rows)[near]
-            boxes = Boxes(
-                names=(),
-                centers=self.box_centers[r],
-                half=self.box_half[r],
-                cos=self.box_cos[r],
-                sin=self.box_sin[r],
-            )
-            p = points[near]
-            d = np.minimum(
-                boxes.signed_distance(p).min(axis=-1), wall_distance(p, self.side[r]).min(axis=-1)
-            )
-            hit[near] = d < radius
-        return hit
+        p = np.asarray(points, dtype=float)
+        n = p.shape[0]
+        r = np.broadcast_to(np.asarray(rows, dtype=np.int64), (n,))
+        dev = np.broadcast_to(np.asarray(deviation, dtype=float), (n,))
+        out = np.zeros(n, dtype=np.bool_)
+        _collide_rows(self.boxes, self.meta, r, p, dev, float(radius), out)
+        return out
+
+
+@njit(cache=True)
+def _reference_rows(ref, n_ref, dt, rows, tau, out):
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4], out[i, 5] = kernels.reference_at(
+            ref, r, n_ref[r], dt, tau[i]
+        )
+
+
+@njit(cache=True)
+def _path_rows(coef, meta, counts, rows, s, out):
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        spacing, length = meta[r, kernels.M_SPACING], meta[r, kernels.M_LENGTH]
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4] = kernels.path_at(
+            coef, r, spacing, length, counts[r, kernels.N_PATH], s[i]
+        )
+
+
+@njit(cache=True)
+def _project_rows(coef, meta, counts, rows, points, guess, window, out):
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        spacing, length = meta[r, kernels.M_SPACING], meta[r, kernels.M_LENGTH]
+        out[i, 0], out[i, 1] = kernels.project(
+            coef, r, spacing, length, counts[r, kernels.N_PATH], points[i, 0], points[i, 1],
+            guess[i], window,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def _collide_rows(boxes, meta, rows, points, deviation, radius, out):
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        if deviation[i] > meta[r, kernels.M_CLEARANCE] - radius:
+            d = kernels.clearance(boxes, r, meta[r, kernels.M_SIDE], points[i, 0], points[i, 1])
+            out[i] = d < radius
 
 
 def _power_form(path: NDArray, h: float, intervals: int) -> NDArray:
@@ -265,12 +257,3 @@ def _power_form(path: NDArray, h: float, intervals: int) -> NDArray:
     out[: coef.shape[0]] = coef
     out[coef.shape[0] :, 0] = path[-1, [0, 1, 4]]
     return out
-
-
-def _horner(coef: NDArray, u: NDArray) -> tuple[NDArray, NDArray]:
-    """Value and derivative w.r.t. ``u`` of cubics ``coef`` ``(..., 4, D)`` at ``u`` ``(...)``."""
-    uu = np.asarray(u)[..., None]
-    c0, c1, c2, c3 = coef[..., 0, :], coef[..., 1, :], coef[..., 2, :], coef[..., 3, :]
-    value = ((c3 * uu + c2) * uu + c1) * uu + c0
-    slope = (3.0 * c3 * uu + 2.0 * c2) * uu + c1
-    return value, slope

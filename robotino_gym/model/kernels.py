@@ -41,21 +41,22 @@ def sinc(x: float) -> float:
 
 
 @njit(cache=True)
-def integrate_pose(pose, u: float, v: float, w: float, dt: float, out) -> None:
-    """``out`` ``(3,)``: the pose after the constant body twist ``(u, v, w)`` for ``dt``
-    (exact arc, :func:`robotino_gym.model.kinematics.integrate_pose`); ``out`` may be
-    ``pose``."""
+def arc(x: float, y: float, phi: float, u: float, v: float, w: float, dt: float):
+    """The pose ``(x, y, phi)`` after the constant body twist ``(u, v, w)`` for ``dt``: exact
+    (circular arc, :func:`robotino_gym.model.kinematics.integrate_pose`)."""
     dphi = w * dt
     half = 0.5 * dphi
-    heading = pose[2] + half
+    heading = phi + half
     chord = dt * sinc(half)
     c = math.cos(heading) * chord
     s = math.sin(heading) * chord
-    x = pose[0] + c * u - s * v
-    y = pose[1] + s * u + c * v
-    out[0] = x
-    out[1] = y
-    out[2] = pose[2] + dphi
+    return x + c * u - s * v, y + s * u + c * v, phi + dphi
+
+
+@njit(cache=True)
+def integrate_pose(pose, u: float, v: float, w: float, dt: float, out) -> None:
+    """``out`` ``(3,)``: :func:`arc` from ``pose`` ``(3,)``; ``out`` may be ``pose``."""
+    out[0], out[1], out[2] = arc(pose[0], pose[1], pose[2], u, v, w, dt)
 
 
 @njit(cache=True)

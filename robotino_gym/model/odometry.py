@@ -12,9 +12,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from robotino_gym.model import kinematics
+from robotino_gym.model import kernels, kinematics
 from robotino_gym.model.params import RobotinoParams
 
 
@@ -73,6 +74,34 @@ def dead_reckoning(
     """
     displacement = odometry_displacement(counts_prev, counts_now, params, scale)
     return kinematics.integrate_pose(pose_est, displacement, 1.0), displacement
+
+
+@njit(cache=True)
+def dead_reckoning_step(
+    x, y, phi, prev_1, prev_2, prev_3, now_1, now_2, now_3, scale_1, scale_2, scale_3,
+    exact, resolution, per_count, wheel_distance,
+):  # fmt: skip
+    """One robot's odometry update from two readings of its motor angles [rad]
+    (:func:`dead_reckoning`): :func:`encoder_counts` of both (quantised unless ``exact``), the
+    increments times the calibration ``scale``, times ``per_count`` (wheel travel per count
+    [m]), through ``T^-1`` into the body displacement, driven along its arc from the estimate
+    ``(x, y, phi)``. Returns the new estimate and the displacement ``(dx, dy, dphi)``."""
+    per_rad = resolution / (2.0 * math.pi)
+    q1 = _travel(prev_1, now_1, per_rad, exact) * scale_1 * per_count
+    q2 = _travel(prev_2, now_2, per_rad, exact) * scale_2 * per_count
+    q3 = _travel(prev_3, now_3, per_rad, exact) * scale_3 * per_count
+    u, v, w = kernels.body_twist(q1, q2, q3, wheel_distance)
+    x, y, phi = kernels.arc(x, y, phi, u, v, w, 1.0)
+    return x, y, phi, u, v, w
+
+
+@njit(cache=True)
+def _travel(angle_prev, angle_now, per_rad, exact):
+    """Count increment between two motor angles (quantised unless ``exact``)."""
+    c_prev, c_now = angle_prev * per_rad, angle_now * per_rad
+    if exact:
+        return c_now - c_prev
+    return float(math.floor(c_now)) - float(math.floor(c_prev))
 
 
 def odometry_step(

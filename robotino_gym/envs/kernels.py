@@ -1,0 +1,658 @@
+"""The compiled per-step path of the Robotino environments: one robot's step as scalar Numba
+kernels, and the batch step as a parallel loop over robots.
+
+:func:`step_batch` advances every robot by one control period: action to plant input, plant
+(:func:`robotino_gym.model.kernels.plant_step`), sensors, reference and path lookup, errors,
+termination, reward terms, metrics and the observation frame. The single environment calls it
+with one robot, the vector environment and the SB3 adapter with ``N``; robot ``i``'s numbers
+depend on robot ``i``'s arrays only, so a robot behaves the same alone and in any batch.
+
+The state is data: the arrays of :class:`robotino_gym.envs.batch.BatchCore` (plant state,
+:data:`ROBOT_FIELDS` columns, :data:`INT_FIELDS` columns, latency buffer, previous action,
+localisation noise), the padded episode tables of :class:`robotino_gym.envs.tables.EpisodeTables`
+and two configuration vectors, ``icfg`` (integer codes, :data:`ICFG`) and ``cfg`` (floats,
+:data:`CFG`), resolved once when the environment is built. Nothing here validates: the public
+``step`` of the environments checks the action once.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from robotino_gym.control.cascade import cascade_command
+from robotino_gym.metrics import N_SUMS, accumulate
+from robotino_gym.model.kernels import body_twist, plant_step, wrap
+from robotino_gym.model.odometry import dead_reckoning_step
+
+
+def _names(*names: str) -> dict[str, int]:
+    return {name: i for i, name in enumerate(names)}
+
+
+#: Columns of the per-robot float state ``robot`` ``(N, len(ROBOT_FIELDS))``: reference clock
+#: ``tau`` [s], arc lengths of the true and the estimated pose, path deviation, pose estimate,
+#: encoder angles at the last reading, odometry calibration, measured twist, reference pose and
+#: velocity, progress, arrival time (NaN before), time limit, and the metrics' running sums
+#: (:data:`robotino_gym.metrics.SUMS`).
+ROBOT_FIELDS = _names(
+    "tau",
+    "s_true",
+    "s_est",
+    "deviation",
+    "est_x",
+    "est_y",
+    "est_phi",
+    "wheel_1",
+    "wheel_2",
+    "wheel_3",
+    "odo_scale_1",
+    "odo_scale_2",
+    "odo_scale_3",
+    "twist_u",
+    "twist_v",
+    "twist_w",
+    "ref_x",
+    "ref_y",
+    "ref_phi",
+    "ref_vx",
+    "ref_vy",
+    "ref_w",
+    "progress",
+    "arrival_time",
+    "time_limit",
+    "sums",
+)
+R_TAU, R_S_TRUE, R_S_EST, R_DEV = 0, 1, 2, 3
+R_EST, R_WHEEL, R_ODO_SCALE, R_TWIST, R_REF, R_VEL = 4, 7, 10, 13, 16, 19
+R_PROGRESS, R_ARRIVAL, R_TIME_LIMIT, R_SUMS = 22, 23, 24, 25
+ROBOT_SIZE = R_SUMS + N_SUMS
+
+#: Columns of the per-robot integer state ``ints``: control steps since the reset, table row,
+#: localisation fixes used, clean episode, collision, episode over.
+INT_FIELDS = _names("steps", "row", "fixes", "clean", "collision", "done")
+I_STEPS, I_ROW, I_FIXES, I_CLEAN, I_COLLISION, I_DONE = range(6)
+INT_SIZE = 6
+
+#: Integer configuration ``icfg``.
+ICFG = _names(
+    "kind",  # 0 tracking, 1 path
+    "action",  # ACTION_CODES
+    "action_dim",
+    "plant",  # robotino_gym.model.kernels plant code
+    "bounded",  # 1: reward="bounded", 0: "cost"
+    "odometry",  # 1: the controller sees the odometry estimate
+    "exact_encoders",  # 1: encoder counts not quantised
+    "localisation",  # 1: laser fixes
+    "latency",  # steps of command latency
+    "preview_points",
+    "history",
+    "n_boxes",
+)
+ACTION_CODES = {"twist": 0, "wheel_speed": 1, "voltage": 2, "residual": 3}
+KIND_CODES = {"tracking": 0, "path": 1}
+
+#: Float configuration ``cfg``.
+CFG = _names(
+    "dt",
+    "max_speed",
+    "max_yaw_rate",
+    "max_wheel_speed",
+    "supply_voltage",
+    "wheel_distance",
+    "k_p",
+    "k_p_heading",
+    "residual_scale",
+    "time_warp",
+    "max_deviation",
+    "goal_tolerance",
+    "rest_speed",
+    "preview_time",
+    "preview_distance",
+    "window",
+    "radius",
+    "encoder_resolution",
+    "per_count",
+    "fix_rate",
+    "fix_blend",
+    "step_max",
+)
+(
+    C_DT,
+    C_MAX_SPEED,
+    C_MAX_YAW,
+    C_MAX_WHEEL,
+    C_SUPPLY,
+    C_WHEEL_DISTANCE,
+    C_KP,
+    C_KP_HEADING,
+    C_RESIDUAL,
+    C_WARP,
+    C_MAX_DEV,
+    C_GOAL_TOL,
+    C_REST,
+    C_PREVIEW_TIME,
+    C_PREVIEW_DIST,
+    C_WINDOW,
+    C_RADIUS,
+    C_RESOLUTION,
+    C_PER_COUNT,
+    C_FIX_RATE,
+    C_FIX_BLEND,
+    C_STEP_MAX,
+) = range(len(CFG))
+
+#: Columns of the per-row table metadata ``meta``.
+META_FIELDS = _names("spacing", "length", "duration", "clearance", "side", "goal_x", "goal_y")
+M_SPACING, M_LENGTH, M_DURATION, M_CLEARANCE, M_SIDE, M_GOAL_X, M_GOAL_Y = range(7)
+#: Columns of the per-row table counts ``counts``: valid reference and path samples.
+N_REF, N_PATH = 0, 1
+#: Columns of the obstacle table ``boxes`` ``(rows, n_boxes, 6)``.
+B_CX, B_CY, B_HX, B_HY, B_COS, B_SIN = range(6)
+
+#: Observation bound, preview scale and the reward's scales (:mod:`robotino_gym.envs.core`).
+OBS_BOUND = 10.0
+PREVIEW_SCALE = 1.0
+POSITION_SCALE = 0.02
+HEADING_SCALE = 0.05
+TRACKING_KERNELS = (0.01, 0.002)
+HEADING_KERNELS = (0.2, 0.02)
+REST_KERNEL = 0.01
+#: Reward terms by scheme, in order: the columns of the ``terms`` array.
+COST_TERMS = ("tracking", "heading", "action_rate", "progress", "time", "success", "failure",
+              "forfeit")  # fmt: skip
+BOUNDED_TERMS = ("tracking", "precision", "heading", "rest", "smoothness", "progress", "completion")
+#: The bounded reward's per-step terms, each in [0, 1]: the first five of BOUNDED_TERMS.
+N_BOUNDED_STEP = 5
+
+
+# --------------------------------------------------------------------------- table readers
+@njit(cache=True, error_model="numpy")
+def hermite(p0: float, m0: float, p1: float, m1: float, u: float, h: float) -> float:
+    """Cubic Hermite interpolation of values ``p`` and slopes ``m`` at ``u`` in [0, 1]."""
+    u2 = u * u
+    u3 = u2 * u
+    h00 = 2 * u3 - 3 * u2 + 1
+    h10 = u3 - 2 * u2 + u
+    h01 = -2 * u3 + 3 * u2
+    h11 = u3 - u2
+    return h00 * p0 + h10 * h * m0 + h01 * p1 + h11 * h * m1
+
+
+@njit(cache=True, error_model="numpy")
+def reference_at(ref, row: int, n_ref: int, dt: float, tau: float):
+    """Reference pose and world velocity ``(x, y, phi, vx, vy, w)`` of table row ``row`` of
+    ``ref`` ``(rows, K, 6)`` at reference time ``tau``. Grid times read the table; between grid
+    points the pose is the Hermite cubic of pose and velocity, the velocity linear; beyond the end
+    the goal at rest."""
+    x = tau / dt
+    k = np.rint(x)
+    if abs(x - k) < 1e-6:
+        j = min(max(int(k), 0), n_ref - 1)
+        return (ref[row, j, 0], ref[row, j, 1], ref[row, j, 2], ref[row, j, 3], ref[row, j, 4],
+                ref[row, j, 5])  # fmt: skip
+    j = min(max(math.floor(x), 0), n_ref - 1)
+    u = min(max(x - j, 0.0), 1.0)
+    b = min(j + 1, ref.shape[1] - 1)
+    a3, a4, a5 = ref[row, j, 3], ref[row, j, 4], ref[row, j, 5]
+    b3, b4, b5 = ref[row, b, 3], ref[row, b, 4], ref[row, b, 5]
+    return (
+        hermite(ref[row, j, 0], a3, ref[row, b, 0], b3, u, dt),
+        hermite(ref[row, j, 1], a4, ref[row, b, 1], b4, u, dt),
+        hermite(ref[row, j, 2], a5, ref[row, b, 2], b5, u, dt),
+        a3 + u * (b3 - a3),
+        a4 + u * (b4 - a4),
+        a5 + u * (b5 - a5),
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _interval(s: float, spacing: float, length: float, n_path: int):
+    x = min(max(s, 0.0), length) / spacing
+    j = min(math.floor(x), n_path - 2)
+    return j, x - j
+
+
+@njit(cache=True, error_model="numpy")
+def _cubic(coef, row: int, j: int, d: int, u: float):
+    """Value and slope (per unit of ``u``) of coordinate ``d`` of interval ``j``'s cubic."""
+    c0, c1, c2, c3 = coef[row, j, 0, d], coef[row, j, 1, d], coef[row, j, 2, d], coef[row, j, 3, d]
+    return ((c3 * u + c2) * u + c1) * u + c0, (3.0 * c3 * u + 2.0 * c2) * u + c1
+
+
+@njit(cache=True, error_model="numpy")
+def path_at(coef, row: int, spacing: float, length: float, n_path: int, s: float):
+    """Path position, heading and unit tangent ``(x, y, phi, tx, ty)`` of table row ``row``
+    (power-form cubics ``coef`` ``(rows, M - 1, 4, 3)``) at arc length ``s`` (clamped to the
+    path)."""
+    j, u = _interval(s, spacing, length, n_path)
+    x, tx = _cubic(coef, row, j, 0, u)
+    y, ty = _cubic(coef, row, j, 1, u)
+    phi, _ = _cubic(coef, row, j, 2, u)
+    norm = math.sqrt(tx * tx + ty * ty)
+    return x, y, phi, tx / norm, ty / norm
+
+
+@njit(cache=True, error_model="numpy")
+def project(coef, row: int, spacing: float, length: float, n_path: int, px, py, s_guess, window):
+    """Nearest path point of table row ``row`` to ``(px, py)``, continued from ``s_guess``:
+    ``(s, distance)``.
+
+    Two Newton steps on ``g(s) = <c(s) - p, c'(s)> = 0``, each limited to ``window`` [m] so the
+    search stays on the local branch of a self-crossing path; beyond the centre of curvature
+    ``g`` is not convex and the step falls back to a gradient step.
+    """
+    h = spacing
+    s = min(max(s_guess, 0.0), length)
+    vx = vy = d1x = d1y = du = 0.0
+    for _ in range(2):
+        j, u = _interval(s, h, length, n_path)
+        vx, d1x = _cubic(coef, row, j, 0, u)
+        vy, d1y = _cubic(coef, row, j, 1, u)
+        d2x = 2.0 * coef[row, j, 2, 0] + 6.0 * coef[row, j, 3, 0] * u
+        d2y = 2.0 * coef[row, j, 2, 1] + 6.0 * coef[row, j, 3, 1] * u
+        rx, ry = vx - px, vy - py
+        g = rx * d1x + ry * d1y
+        speed2 = d1x**2 + d1y**2
+        dg = max(speed2 + rx * d2x + ry * d2y, 0.2 * speed2)
+        du = min(max(-g / dg, -window / h), window / h)
+        s_new = min(max(s + du * h, 0.0), length)
+        du = (s_new - s) / h
+        s = s_new
+    # the point at the last step's result, to first order in the last (tiny) correction
+    return s, math.hypot(vx + d1x * du - px, vy + d1y * du - py)
+
+
+@njit(cache=True, error_model="numpy")
+def clearance(boxes, row: int, side: float, px: float, py: float) -> float:
+    """Least signed distance of ``(px, py)`` to the rectangles of table row ``row`` of ``boxes``
+    ``(rows, n_boxes, 6)`` and to the four walls of a ``side`` square field [m]
+    (:meth:`robotino_gym.field.Boxes.signed_distance`)."""
+    d = min(min(py, side - px), min(side - py, px))
+    for b in range(boxes.shape[1]):
+        dx = px - boxes[row, b, B_CX]
+        dy = py - boxes[row, b, B_CY]
+        cos, sin = boxes[row, b, B_COS], boxes[row, b, B_SIN]
+        qx = abs(dx * cos + dy * sin) - boxes[row, b, B_HX]
+        qy = abs(dy * cos - dx * sin) - boxes[row, b, B_HY]
+        inside = min(max(qx, qy), 0.0)
+        ox, oy = max(qx, 0.0), max(qy, 0.0)
+        d = min(d, math.sqrt(ox * ox + oy * oy) + inside)
+    return d
+
+
+# --------------------------------------------------------------------------- reward terms
+@njit(cache=True, error_model="numpy")
+def mean_square_change(a, prev, i: int, n: int) -> float:
+    """``mean((a[i] - prev[i])^2)`` over the ``n`` components of row ``i``."""
+    total = 0.0
+    for k in range(n):
+        change = a[i, k] - prev[i, k]
+        total += change**2
+    return total / n
+
+
+@njit(cache=True, error_model="numpy")
+def cost_terms(e, e_phi, change, progress, time_fraction, success, failed, forfeit, out, i):
+    """``out[i]`` ``(8,)``: the cost reward's unweighted terms (:data:`COST_TERMS`;
+    :func:`robotino_gym.envs.core.reward_terms`); ``change`` is ``mean((a - a_prev)^2)`` and
+    ``forfeit`` the cost of the steps left, charged on a failing step."""
+    out[i, 0] = -e / POSITION_SCALE
+    out[i, 1] = -abs(e_phi) / HEADING_SCALE
+    out[i, 2] = -change
+    out[i, 3] = progress
+    out[i, 4] = -time_fraction
+    out[i, 5] = 1.0 if success else 0.0
+    out[i, 6] = -1.0 if failed else -0.0
+    out[i, 7] = -forfeit if failed else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def bounded_terms(e, e_phi, speed, ended, change, progress, max_deviation, success, bonus, out, i):
+    """``out[i]`` ``(7,)``: the bounded reward's unweighted terms (:data:`BOUNDED_TERMS`;
+    :func:`robotino_gym.envs.core.bounded_reward_terms`); ``bonus`` is the completion paid on
+    success."""
+    e_phi = abs(e_phi)
+    out[i, 0] = min(max(1.0 - e / max_deviation, 0.0), 1.0)
+    out[i, 1] = (math.exp(-e / TRACKING_KERNELS[0]) + math.exp(-e / TRACKING_KERNELS[1])) / 2.0
+    out[i, 2] = (
+        math.exp(-e_phi / HEADING_KERNELS[0]) + math.exp(-e_phi / HEADING_KERNELS[1])
+    ) / 2.0
+    out[i, 3] = math.exp(-speed / REST_KERNEL) if ended else 1.0
+    out[i, 4] = 1.0 - change / 4.0
+    out[i, 5] = progress
+    out[i, 6] = bonus if success else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def step_cost_bound(weights, max_deviation: float, time_fraction: float) -> float:
+    """Largest weighted cost of one step within ``max_deviation`` (cost terms' weights
+    ``weights`` in :data:`COST_TERMS` order; :func:`robotino_gym.envs.core.step_cost_bound`)."""
+    total = 0.0
+    total = total + max(weights[0], 0.0) * (max_deviation / POSITION_SCALE)
+    total = total + max(weights[1], 0.0) * (math.pi / HEADING_SCALE)
+    total = total + max(weights[2], 0.0) * 4.0
+    return total + max(weights[4], 0.0) * time_fraction
+
+
+# --------------------------------------------------------------------------- observation
+@njit(cache=True, error_model="numpy")
+def _put(frames, i: int, k: int, value: float) -> None:
+    frames[i, 0, k] = min(max(value, -OBS_BOUND), OBS_BOUND)
+
+
+@njit(cache=True, error_model="numpy")
+def write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, counts, frames):
+    """The observation frame of robot ``i`` on table row ``row`` (layout:
+    ``core.OBSERVATION_FIELDS``), each value clipped to ``OBS_BOUND``, into ``frames[i, 0]``."""
+    k_points = icfg[9]
+    n_act = icfg[2]
+    dt = cfg[C_DT]
+    spacing, length = meta[row, M_SPACING], meta[row, M_LENGTH]
+    n_ref, n_path = counts[row, N_REF], counts[row, N_PATH]
+    if icfg[5]:
+        ex, ey, ephi = robot[i, R_EST], robot[i, R_EST + 1], robot[i, R_EST + 2]
+    else:
+        ex, ey, ephi = state[i, 0], state[i, 1], state[i, 2]
+    c, sn = math.cos(ephi), math.sin(ephi)
+    inv_pos = 1.0 / cfg[C_MAX_DEV]
+    inv_v = 1.0 / cfg[C_MAX_SPEED]
+    inv_w = 1.0 / cfg[C_MAX_YAW]
+    dx = robot[i, R_REF] - ex
+    dy = robot[i, R_REF + 1] - ey
+    _put(frames, i, 0, (c * dx + sn * dy) * inv_pos)
+    _put(frames, i, 1, (c * dy - sn * dx) * inv_pos)
+    _put(frames, i, 2, wrap(robot[i, R_REF + 2] - ephi) / np.pi)
+    vx, vy = robot[i, R_VEL], robot[i, R_VEL + 1]
+    _put(frames, i, 3, (c * vx + sn * vy) * inv_v)
+    _put(frames, i, 4, (c * vy - sn * vx) * inv_v)
+    _put(frames, i, 5, robot[i, R_VEL + 2] * inv_w)
+    _put(frames, i, 6, robot[i, R_TWIST] * inv_v)
+    _put(frames, i, 7, robot[i, R_TWIST + 1] * inv_v)
+    _put(frames, i, 8, robot[i, R_TWIST + 2] * inv_w)
+    s_est = robot[i, R_S_EST]
+    for k in range(k_points):
+        if icfg[0] == 0:
+            tau = robot[i, R_TAU] + cfg[C_PREVIEW_TIME] * (k + 1)
+            qx, qy, qphi, _, _, _ = reference_at(ref, row, n_ref, dt, tau)
+        else:
+            s = s_est + cfg[C_PREVIEW_DIST] * (k + 1)
+            qx, qy, qphi, _, _ = path_at(coef, row, spacing, length, n_path, s)
+        px, py = qx - ex, qy - ey
+        _put(frames, i, 9 + 3 * k, (c * px + sn * py) / PREVIEW_SCALE)
+        _put(frames, i, 10 + 3 * k, (c * py - sn * px) / PREVIEW_SCALE)
+        _put(frames, i, 11 + 3 * k, wrap(qphi - ephi) / np.pi)
+    x, y, phi_path, tx, ty = path_at(coef, row, spacing, length, n_path, s_est)
+    ox, oy = ex - x, ey - y
+    j = 9 + 3 * k_points
+    _put(frames, i, j, (tx * oy - ty * ox) * inv_pos)
+    _put(frames, i, j + 1, wrap(phi_path - ephi) / np.pi)
+    progress = robot[i, R_TAU] / meta[row, M_DURATION] if icfg[0] == 0 else s_est / length
+    _put(frames, i, j + 2, progress)
+    for k in range(n_act):
+        _put(frames, i, j + 3 + k, prev_action[i, k])
+
+
+@njit(cache=True, error_model="numpy")
+def clip_action(action, out) -> bool:
+    """``action`` as float64 clipped to [-1, 1] into ``out`` (same size); ``False`` (and ``out``
+    unspecified) if a value is not finite."""
+    src, dst = action.ravel(), out.ravel()
+    for k in range(src.shape[0]):
+        x = np.float64(src[k])
+        if not math.isfinite(x):
+            return False
+        dst[k] = min(max(x, -1.0), 1.0)
+    return True
+
+
+# --------------------------------------------------------------------------- one robot
+@njit(cache=True, error_model="numpy")
+def refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, s_guess, s_est_guess):
+    """Path projection of robot ``i``'s true and estimated pose, progress and reference."""
+    spacing, length = meta[row, M_SPACING], meta[row, M_LENGTH]
+    n_path = counts[row, N_PATH]
+    window = cfg[C_WINDOW]
+    px, py = state[i, 0], state[i, 1]
+    s, d = project(coef, row, spacing, length, n_path, px, py, s_guess, window)
+    robot[i, R_S_TRUE] = s
+    robot[i, R_DEV] = d
+    if icfg[5] and not ints[i, I_CLEAN]:
+        ex, ey = robot[i, R_EST], robot[i, R_EST + 1]
+        s_est, _ = project(coef, row, spacing, length, n_path, ex, ey, s_est_guess, window)
+        robot[i, R_S_EST] = s_est
+    else:
+        robot[i, R_S_EST] = s
+    robot[i, R_PROGRESS] = s / length
+    x, y, phi, vx, vy, w = reference_at(ref, row, counts[row, N_REF], cfg[C_DT], robot[i, R_TAU])
+    robot[i, R_REF], robot[i, R_REF + 1], robot[i, R_REF + 2] = x, y, phi
+    robot[i, R_VEL], robot[i, R_VEL + 1], robot[i, R_VEL + 2] = vx, vy, w
+
+
+@njit(cache=True, error_model="numpy")
+def _plant_input(i, icfg, cfg, state, robot, actions, cmd):
+    """Robot ``i``'s action as the plant's input, into ``cmd`` ``(3,)``; returns the reference
+    clock's rate."""
+    code = icfg[1]
+    if code == 0:
+        cmd[0] = actions[i, 0] * cfg[C_MAX_SPEED]
+        cmd[1] = actions[i, 1] * cfg[C_MAX_SPEED]
+        cmd[2] = actions[i, 2] * cfg[C_MAX_YAW]
+        return 1.0
+    if code == 1:
+        q = cfg[C_MAX_WHEEL]
+        cmd[0], cmd[1], cmd[2] = body_twist(
+            actions[i, 0] * q, actions[i, 1] * q, actions[i, 2] * q, cfg[C_WHEEL_DISTANCE]
+        )
+        return 1.0
+    if code == 2:
+        for k in range(3):
+            cmd[k] = actions[i, k] * cfg[C_SUPPLY]
+        return 1.0
+    rate = 1.0
+    vx, vy, vw = robot[i, R_VEL], robot[i, R_VEL + 1], robot[i, R_VEL + 2]
+    if icfg[2] == 4:
+        rate = 1.0 + cfg[C_WARP] * actions[i, 3]
+        vx, vy, vw = vx * rate, vy * rate, vw * rate
+    if icfg[5]:
+        mx, my, mphi = robot[i, R_EST], robot[i, R_EST + 1], robot[i, R_EST + 2]
+    else:
+        mx, my, mphi = state[i, 0], state[i, 1], state[i, 2]
+    scale, v_max, w_max = cfg[C_RESIDUAL], cfg[C_MAX_SPEED], cfg[C_MAX_YAW]
+    cascade_command(
+        mx, my, mphi, robot[i, R_REF], robot[i, R_REF + 1], robot[i, R_REF + 2], vx, vy, vw,
+        cfg[C_KP], cfg[C_KP_HEADING], v_max, w_max, scale * actions[i, 0] * v_max,
+        scale * actions[i, 1] * v_max, scale * actions[i, 2] * w_max, cmd,
+    )  # fmt: skip
+    return rate
+
+
+@njit(cache=True, error_model="numpy")
+def _sense(i, icfg, cfg, state, robot, ints, fix_noise, time, clean):
+    """Robot ``i``'s sensors after a plant step: measured twist, odometry estimate with its
+    localisation fixes (a clean robot sees its true pose and twist)."""
+    if not icfg[5]:
+        for k in range(3):
+            robot[i, R_TWIST + k] = state[i, 3 + k]
+        return
+    dt = cfg[C_DT]
+    x, y, phi, du, dv, dw = dead_reckoning_step(
+        robot[i, R_EST], robot[i, R_EST + 1], robot[i, R_EST + 2],
+        robot[i, R_WHEEL], robot[i, R_WHEEL + 1], robot[i, R_WHEEL + 2],
+        state[i, 6], state[i, 7], state[i, 8],
+        robot[i, R_ODO_SCALE], robot[i, R_ODO_SCALE + 1], robot[i, R_ODO_SCALE + 2],
+        icfg[6] != 0, cfg[C_RESOLUTION], cfg[C_PER_COUNT], cfg[C_WHEEL_DISTANCE],
+    )  # fmt: skip
+    for k in range(3):
+        robot[i, R_WHEEL + k] = state[i, 6 + k]
+    if clean:
+        for k in range(3):
+            robot[i, R_TWIST + k] = state[i, 3 + k]
+            robot[i, R_EST + k] = state[i, k]
+        return
+    robot[i, R_TWIST], robot[i, R_TWIST + 1], robot[i, R_TWIST + 2] = du / dt, dv / dt, dw / dt
+    if icfg[7]:
+        rate, eps = cfg[C_FIX_RATE], 1e-9
+        if math.floor(time * rate + eps) != math.floor((time - dt) * rate + eps):
+            n = min(ints[i, I_FIXES], fix_noise.shape[1] - 1)
+            blend = cfg[C_FIX_BLEND]
+            x = x + blend * ((state[i, 0] + fix_noise[i, n, 0]) - x)
+            y = y + blend * ((state[i, 1] + fix_noise[i, n, 1]) - y)
+            phi = phi + blend * wrap((state[i, 2] + fix_noise[i, n, 2]) - phi)
+            ints[i, I_FIXES] += 1
+    robot[i, R_EST], robot[i, R_EST + 1], robot[i, R_EST + 2] = x, y, phi
+
+
+@njit(cache=True, error_model="numpy")
+def step_robot(
+    i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
+    ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
+):  # fmt: skip
+    """Advance robot ``i`` by one control period; returns ``(reward, terminated, truncated)``.
+    Its new frame goes to ``frames[i, 0]`` (the older ones move back with a history)."""
+    dt = cfg[C_DT]
+    row = ints[i, I_ROW]
+    clean = ints[i, I_CLEAN] != 0
+    duration = meta[row, M_DURATION]
+    length = meta[row, M_LENGTH]
+    n_act = icfg[2]
+    size = state.shape[1]
+    # action to plant input; the scratch row holds the new state, the command, the applied one
+    cmd = scratch[i, size : size + 3]
+    rate = _plant_input(i, icfg, cfg, state, robot, actions, cmd)
+    # command latency: a clean robot's command acts at once (its buffer is filled, not used)
+    latency = icfg[8]
+    applied = cmd
+    if latency:
+        if not clean:
+            applied = scratch[i, size + 3 : size + 6]
+            for k in range(3):
+                applied[k] = pending[i, 0, k]
+        for j in range(latency - 1):
+            for k in range(3):
+                pending[i, j, k] = pending[i, j + 1, k]
+        for k in range(3):
+            pending[i, latency - 1, k] = cmd[k]
+    plant_step(icfg[3], plant[i], state[i], applied, icfg[1] == 2, dt, scratch[i, :size])
+    for k in range(size):
+        state[i, k] = scratch[i, k]
+    ints[i, I_STEPS] += 1
+    time = ints[i, I_STEPS] * dt
+    robot[i, R_TAU] = min(robot[i, R_TAU] + rate * dt, duration)
+    _sense(i, icfg, cfg, state, robot, ints, fix_noise, time, clean)
+    progress_before = robot[i, R_PROGRESS]
+    refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, robot[i, R_S_TRUE],
+            robot[i, R_S_EST])  # fmt: skip
+
+    # errors, metrics, termination
+    x, y = state[i, 0], state[i, 1]
+    tracking_error = math.hypot(robot[i, R_REF] - x, robot[i, R_REF + 1] - y)
+    heading_error = wrap(robot[i, R_REF + 2] - state[i, 2])
+    deviation = robot[i, R_DEV]
+    accumulate(robot, i, R_SUMS, deviation, tracking_error, heading_error)
+    radius = cfg[C_RADIUS]
+    collision = False
+    if deviation > meta[row, M_CLEARANCE] - radius:
+        collision = clearance(boxes, row, meta[row, M_SIDE], x, y) < radius
+    deviated = deviation > cfg[C_MAX_DEV]
+    if icfg[0] == 0:
+        ended = robot[i, R_TAU] >= duration - 1e-12
+    else:
+        ended = robot[i, R_S_TRUE] >= length - cfg[C_GOAL_TOL]
+    tol, rest = cfg[C_GOAL_TOL], cfg[C_REST]
+    at_goal = math.hypot(x - meta[row, M_GOAL_X], y - meta[row, M_GOAL_Y]) <= tol
+    at_rest = math.hypot(state[i, 3], state[i, 4]) <= rest and abs(state[i, 5]) <= 10.0 * rest
+    arrived = ended and at_goal and at_rest
+    failed = collision or deviated
+    terminated = failed or arrived
+    truncated = (not terminated) and time >= robot[i, R_TIME_LIMIT] - 1e-9
+    if arrived:
+        robot[i, R_ARRIVAL] = time
+    ints[i, I_COLLISION] = collision
+
+    # reward
+    error = tracking_error if icfg[0] == 0 else deviation
+    delta = robot[i, R_PROGRESS] - progress_before
+    change = mean_square_change(actions, prev_action, i, n_act)
+    steps_left = 0.0
+    if arrived or failed:
+        steps_left = max(math.ceil((robot[i, R_TIME_LIMIT] - time) / dt - 1e-9), 0.0)
+    if icfg[4]:
+        u, v, w = state[i, 3], state[i, 4], state[i, 5]
+        speed = math.sqrt((u**2 + v**2) / cfg[C_MAX_SPEED] ** 2 + (w / cfg[C_MAX_YAW]) ** 2)
+        bonus = steps_left * cfg[C_STEP_MAX]
+        bounded_terms(error, heading_error, speed, ended, change, delta, cfg[C_MAX_DEV],
+                      arrived, bonus, terms, i)  # fmt: skip
+        if icfg[0] == 1:
+            # on the way, half of each step's terms is paid only at the planned pace or faster
+            # and the other half only within the planned time; at the end of the path in full
+            pace = min(max(delta * duration / dt, 0.0), 1.0)
+            floor = 0.5 if robot[i, R_TAU] < duration else 0.0
+            factor = 1.0 if ended else floor + 0.5 * pace
+            for k in range(N_BOUNDED_STEP):
+                terms[i, k] = terms[i, k] * factor
+    else:
+        forfeit = 0.0
+        if failed:
+            forfeit = steps_left * step_cost_bound(weights, cfg[C_MAX_DEV], dt / duration)
+        cost_terms(error, heading_error, change, delta, dt / duration, arrived, failed, forfeit,
+                   terms, i)  # fmt: skip
+    reward = 0.0
+    for k in range(terms.shape[1]):
+        reward = reward + weights[k] * terms[i, k]
+    for k in range(n_act):
+        prev_action[i, k] = actions[i, k]
+    ints[i, I_DONE] = terminated or truncated
+
+    # observation: the history moves back one frame
+    for h in range(frames.shape[1] - 1, 0, -1):
+        for k in range(frames.shape[2]):
+            frames[i, h, k] = frames[i, h - 1, k]
+    write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, counts, frames)
+    return reward, terminated, truncated
+
+
+# --------------------------------------------------------------------------- the batch
+@njit(cache=True, parallel=True, error_model="numpy")
+def step_batch(
+    icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
+    ref, coef, meta, counts, boxes, actions, frames, terms, scratch, out,
+):  # fmt: skip
+    """Advance every robot by one control period (:func:`step_robot`, in parallel); ``out``
+    ``(N, 3)``: reward, terminated and truncated (0 or 1) of each robot."""
+    for i in prange(state.shape[0]):
+        r, te, tr = step_robot(
+            i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
+            ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
+        )  # fmt: skip
+        out[i, 0] = r
+        out[i, 1] = te
+        out[i, 2] = tr
+
+
+@njit(cache=True, error_model="numpy")
+def step_one(
+    icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
+    ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
+):  # fmt: skip
+    """:func:`step_robot` of robot 0, without the thread pool's start-up."""
+    return step_robot(
+        0, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
+        ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
+    )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def reset_robots(idx, icfg, cfg, state, robot, ints, prev_action, ref, coef, meta, counts, frames):
+    """After a reset of the robots ``idx`` (their state, clock and estimate set): path, reference
+    and observation frame, copied into every history slot."""
+    for n in range(idx.shape[0]):
+        i = idx[n]
+        row = ints[i, I_ROW]
+        refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, 0.0, 0.0)
+        write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, counts, frames)
+        for h in range(1, frames.shape[1]):
+            for k in range(frames.shape[2]):
+                frames[i, h, k] = frames[i, 0, k]

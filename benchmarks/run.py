@@ -4,7 +4,7 @@ Usage::
 
     python -m benchmarks.run                      # full run (a few minutes)
     python -m benchmarks.run --quick              # under two minutes, every key measured
-    python -m benchmarks.run --json results.json --repeats 7
+    python -m benchmarks.run --json results.json --repeats 7 --plot scaling.png
 
 Measured, each as the median over ``--repeats`` repeats; within a repeat the figure and its
 reference are timed back to back, so load from other processes affects both alike:
@@ -17,15 +17,23 @@ reference are timed back to back, so load from other processes affects both alik
   env-steps/s (N x batch steps/s), against ``gym.make_vec("CartPole-v1", N, "sync")``;
 * the ``motor`` plant (inner loop at 900 Hz) in the batch env at N = 4096, against the default
   plant at the same N;
-* SB3 PPO training steps/s on ``make_vec_env`` (DummyVecEnv) of this env against the same on
-  CartPole-v1 (same n_envs, n_steps, batch size, epochs, network; torch on one thread), and PPO
-  on :func:`robotino_gym.envs.sb3.make_sb3_vec_env` as an extra figure;
+* SB3 PPO training steps/s on ``make_vec_env`` (DummyVecEnv over ``gym.make``, the path rl_zoo3
+  takes) and on :func:`robotino_gym.envs.sb3.make_sb3_vec_env`, each against the same on
+  CartPole-v1 (same n_envs, n_steps, batch size, epochs, network; torch on one thread);
+* the start of a fresh process: ``import gymnasium, robotino_gym`` + ``gym.make`` + reset + one
+  step, wall time of the whole process, with a cold Numba cache (``NUMBA_CACHE_DIR`` a new empty
+  folder: every kernel compiles) and then warm (a second process on the same folder), against a
+  fresh process that imports gymnasium and resets CartPole-v1;
 * peak RSS (``VmHWM``) of a fresh process holding the batch env at N = 4096 after some steps,
-  against the same process right after its imports.
+  against the same process right after its imports;
+* a scaling table: the native batch env's env-steps/s against N at 1 and 2 Numba threads
+  (``numba.set_num_threads``), beside the ideal line (k threads: k x the 1-thread figure at the
+  same N) and the efficiency (measured / ideal); ``--plot`` draws it.
 
 Actions are sampled uniformly in the action space before timing (not timed); every timed loop is
-preceded by an untimed warm-up. The table ends with the issue's targets, PASS or MISS; ``--json``
-writes every figure, the raw per-repeat samples, the targets and machine information atomically.
+preceded by an untimed warm-up. The table ends with the targets of issue 11, PASS or MISS;
+``--json`` writes every figure, the raw per-repeat samples, the targets and machine information
+atomically.
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
@@ -50,12 +59,22 @@ import numpy as np
 import robotino_gym  # registers the environments
 from benchmarks import plan_task
 from robotino_gym.io import atomic_write_json
-from robotino_gym.scripting import git_info, package_versions
+from robotino_gym.scripting import git_info, package_versions, pyplot
 
 ENV_ID = "robotino_gym/SplineTracking-v1"
 CARTPOLE_ID = "CartPole-v1"
 BATCH_SIZES = (1, 64, 1024, 4096)
 RSS_N = 4096
+#: Batch sizes and Numba thread counts of the scaling table (thread counts above
+#: ``numba.config.NUMBA_NUM_THREADS`` are left out).
+SCALING_SIZES = (1, 16, 256, 4096, 65536)
+SCALING_THREADS = (1, 2)
+#: What a fresh process runs for the start time (``{env_id}`` filled in), and its reference.
+START_CODE = (
+    "import gymnasium as gym, robotino_gym; env = gym.make({env_id!r}); "
+    "env.reset(seed=0); env.step(env.action_space.sample())"
+)
+START_REFERENCE_CODE = f"import gymnasium as gym; gym.make({CARTPOLE_ID!r}).reset(seed=0)"
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -65,6 +84,8 @@ class Args:
     """short budget: the whole run in under two minutes, every key still measured"""
     json: str = ""
     """write the results to this JSON file (atomically)"""
+    plot: str = ""
+    """draw the scaling table into this PNG file"""
     repeats: int = 0
     """repeats per figure (0: the budget's own, 5 full, 3 quick)"""
     smoke: bool = False
@@ -104,6 +125,11 @@ class Budget:
     """batch steps of the N = 4096 env before its peak RSS is read"""
     task_pool: int | None = None
     """task pool of the batch envs (None: the env's default, 256 tasks above 16 envs)"""
+    start_repeats: int = 3
+    """fresh-process starts per kind (cold, warm, reference); each cold start gets a new cache"""
+    scaling_sizes: tuple[int, ...] = SCALING_SIZES
+    """batch sizes of the scaling table (each point timed ``min_time`` per repeat and thread
+    count, at least one batch step)"""
 
 
 FULL = Budget(
@@ -118,6 +144,7 @@ QUICK = Budget(
     ppo_repeats=1,
     ppo_iterations=1,
     rss_steps=30,
+    start_repeats=1,
 )
 SMOKE = Budget(
     repeats=1,
@@ -133,6 +160,8 @@ SMOKE = Budget(
     ppo_n_epochs=1,
     rss_steps=2,
     task_pool=4,
+    start_repeats=1,
+    scaling_sizes=(1, 16),
 )
 
 
@@ -155,45 +184,59 @@ class Target:
 TARGETS = (
     Target(
         "single_env_vs_cartpole",
-        "single env >= 0.5x CartPole-v1 steps/s",
+        "single env (gym.make) >= 0.5x CartPole-v1 (gym.make) steps/s",
         "min",
         0.5,
         lambda r: r["single_env_steps_per_s"] / r["cartpole_steps_per_s"],
     ),
     Target(
         "batch_4096_steps_per_s",
-        "batch env N=4096 >= 2,000,000 env-steps/s",
+        "batch env N=4096 first_order >= 4,000,000 env-steps/s",
         "min",
-        2e6,
+        4e6,
         lambda r: r["batch_env_steps_per_s"]["4096"],
     ),
     Target(
         "batch_4096_vs_cartpole_vec",
-        "batch env N=4096 >= 15x CartPole sync-vector",
+        "batch env N=4096 >= 30x CartPole sync-vector N=4096",
         "min",
-        15.0,
+        30.0,
         lambda r: r["batch_env_steps_per_s"]["4096"] / r["cartpole_vec_steps_per_s"]["4096"],
     ),
     Target(
         "motor_4096_steps_per_s",
-        "motor plant N=4096 >= 200,000 env-steps/s",
+        "motor plant N=4096 >= 1,000,000 env-steps/s",
         "min",
-        2e5,
+        1e6,
         lambda r: r["motor_batch_env_steps_per_s"],
     ),
-    Target("reset_ms_median", "reset median <= 5 ms", "max", 5.0, lambda r: r["reset_ms_median"]),
     Target(
         "ppo_vs_cartpole_ppo",
-        "PPO on this env >= 0.8x PPO on CartPole-v1",
+        "PPO through DummyVecEnv(gym.make) >= 0.9x PPO on CartPole-v1",
         "min",
-        0.8,
+        0.9,
         lambda r: r["ppo_steps_per_s"] / r["cartpole_ppo_steps_per_s"],
     ),
     Target(
-        "batch_rss_mb",
-        "batch env N=4096 peak RSS <= 500 MB",
+        "ppo_sb3_vs_cartpole_ppo",
+        "PPO through make_sb3_vec_env >= 1.0x PPO on CartPole-v1",
+        "min",
+        1.0,
+        lambda r: r["ppo_sb3_batch_steps_per_s"] / r["cartpole_ppo_steps_per_s"],
+    ),
+    Target("reset_ms_median", "reset median <= 2 ms", "max", 2.0, lambda r: r["reset_ms_median"]),
+    Target(
+        "start_warm_s",
+        "fresh process gym.make + reset + step, warm Numba cache <= 2 s",
         "max",
-        500.0,
+        2.0,
+        lambda r: r["start_warm_s"],
+    ),
+    Target(
+        "batch_rss_mb",
+        "batch env N=4096 peak RSS <= 300 MB",
+        "max",
+        300.0,
         lambda r: r["batch_rss_mb"],
     ),
 )
@@ -426,6 +469,15 @@ def measure_ppo(budget: Budget) -> dict[str, Any]:
     return out
 
 
+def _child_env(unset: tuple[str, ...] = (), **extra: str) -> dict[str, str]:
+    """Environment of a child process: this one's without the variables ``unset``, this
+    checkout first on ``PYTHONPATH``, plus ``extra``."""
+    env = {k: v for k, v in os.environ.items() if k not in unset}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env.update(extra)
+    return env
+
+
 def measure_rss(budget: Budget) -> dict[str, float]:
     """Peak RSS of a fresh process holding the batch env at N = 4096 (after some steps)."""
     cmd = [
@@ -439,13 +491,98 @@ def measure_rss(budget: Budget) -> dict[str, float]:
         "--task-pool",
         str(-1 if budget.task_pool is None else budget.task_pool),
     ]
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, check=False)
+    done = subprocess.run(
+        cmd, cwd=ROOT, env=_child_env(), capture_output=True, text=True, check=False
+    )
     if done.returncode != 0:
         raise RuntimeError(f"RSS child failed ({done.returncode}):\n{done.stderr}")
     child = json.loads(done.stdout.strip().splitlines()[-1])
     return {"batch_rss_mb": child["peak_mb"], "batch_rss_baseline_mb": child["baseline_mb"]}
+
+
+def _process_seconds(code: str, env: dict[str, str]) -> float:
+    """Wall time of a fresh ``python -c code`` process, from its start to its exit."""
+    start = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, check=False
+    )
+    elapsed = time.perf_counter() - start
+    if done.returncode != 0:
+        raise RuntimeError(f"child process failed ({done.returncode}): {code}\n{done.stderr}")
+    return elapsed
+
+
+def measure_start(budget: Budget) -> dict[str, Any]:
+    """:data:`START_CODE` in a fresh process with a cold Numba cache (a new empty
+    ``NUMBA_CACHE_DIR``: every kernel compiles) and then warm (a second process on the same
+    folder), against :data:`START_REFERENCE_CODE` in a fresh process; whole-process wall times."""
+    code = START_CODE.format(env_id=ENV_ID)
+    unset = ("NUMBA_CACHE_DIR",)
+    samples: dict[str, list[float]] = {
+        k: [] for k in ("start_cold_s", "start_warm_s", "cartpole_start_s")
+    }
+
+    def cache_env(folder: str) -> dict[str, str]:
+        return _child_env(NUMBA_CACHE_DIR=folder)
+
+    if budget.warmup_time > 0:  # untimed: byte-code and the file system's cache made current
+        with tempfile.TemporaryDirectory(prefix="robotino_gym_numba_") as folder:
+            _process_seconds(code, cache_env(folder))
+        _process_seconds(START_REFERENCE_CODE, _child_env(unset))
+    for _ in range(budget.start_repeats):
+        with tempfile.TemporaryDirectory(prefix="robotino_gym_numba_") as folder:
+            samples["start_cold_s"].append(_process_seconds(code, cache_env(folder)))
+            samples["start_warm_s"].append(_process_seconds(code, cache_env(folder)))
+        samples["cartpole_start_s"].append(
+            _process_seconds(START_REFERENCE_CODE, _child_env(unset))
+        )
+    out: dict[str, Any] = {k: float(np.median(v)) for k, v in samples.items()}
+    out["samples"] = samples
+    return out
+
+
+def measure_scaling(budget: Budget, rng: np.random.Generator) -> dict[str, Any]:
+    """Env-steps/s of the native batch env against N at each Numba thread count of
+    :data:`SCALING_THREADS`, the ideal line (k x the 1-thread figure) and the efficiency."""
+    import numba  # here, not at the top: the RSS child's figures are the env's own
+
+    kwargs: dict[str, Any] = {} if budget.task_pool is None else {"task_pool": budget.task_pool}
+    most = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]  # set at import
+    threads = [k for k in SCALING_THREADS if k <= most]
+    samples: dict[str, dict[str, list[float]]] = {str(k): {} for k in threads}
+    before = numba.get_num_threads()
+    try:
+        for n in budget.scaling_sizes:
+            envs = gym.make_vec(
+                ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kwargs
+            )
+            actions = _box_actions(envs.action_space, 8, rng)
+            envs.reset(seed=0)
+            for k in threads:
+                numba.set_num_threads(k)
+                _batch_rate(envs, actions, budget.warmup_time)
+            for _ in range(budget.repeats):
+                gc.collect()
+                for k in threads:
+                    numba.set_num_threads(k)
+                    rate = _batch_rate(envs, actions, budget.min_time)
+                    samples[str(k)].setdefault(str(n), []).append(rate)
+            envs.close()
+            del envs, actions
+            gc.collect()
+    finally:
+        numba.set_num_threads(before)
+    rates = {k: {n: float(np.median(v)) for n, v in by_n.items()} for k, by_n in samples.items()}
+    ideal = {k: {n: int(k) * rates["1"][n] for n in by_n} for k, by_n in rates.items()}
+    return {
+        "scaling_threads": threads,
+        "scaling_env_steps_per_s": rates,
+        "scaling_ideal_env_steps_per_s": ideal,
+        "scaling_efficiency": {
+            k: {n: v / ideal[k][n] for n, v in by_n.items()} for k, by_n in rates.items()
+        },
+        "samples": {"scaling_env_steps_per_s": samples},
+    }
 
 
 def _status_mb(field: str) -> float:
@@ -513,7 +650,13 @@ def run(budget: Budget, seed: int = 0) -> dict[str, Any]:
     rng = np.random.default_rng(seed)
     results: dict[str, Any] = {"machine": machine_info()}
     samples: dict[str, Any] = {}
-    for part in (measure_single(budget, rng), measure_batch(budget, rng), measure_ppo(budget)):
+    for part in (
+        measure_single(budget, rng),
+        measure_batch(budget, rng),
+        measure_scaling(budget, rng),
+        measure_ppo(budget),
+        measure_start(budget),
+    ):
         samples.update(part.pop("samples"))
         results.update(part)
     results.update(measure_rss(budget))
@@ -535,8 +678,8 @@ def run(budget: Budget, seed: int = 0) -> dict[str, Any]:
 
 
 def _fmt(value: float, unit: str) -> str:
-    if unit == "ms":
-        return f"{value:.3g} ms"
+    if unit in ("ms", "s"):
+        return f"{value:.3g} {unit}"
     if unit == "MB":
         return f"{value:.0f} MB"
     return f"{value:,.0f}"
@@ -574,7 +717,7 @@ def table(r: dict[str, Any]) -> str:
             "ms",
             "CartPole-v1 reset",
             r["cartpole_reset_ms_median"],
-            "<= 5 ms",
+            "<= 2 ms",
             status("reset_ms_median"),
         ),
         (
@@ -600,7 +743,7 @@ def table(r: dict[str, Any]) -> str:
         k = str(n)
         target, st = "", ""
         if n == 4096:
-            target = ">= 2.0M, >= 15x"
+            target = ">= 4.0M, >= 30x"
             st = status("batch_4096_steps_per_s", "batch_4096_vs_cartpole_vec")
         rows.append(
             (
@@ -620,7 +763,7 @@ def table(r: dict[str, Any]) -> str:
             "",
             "first_order N=4096",
             r["batch_env_steps_per_s"]["4096"],
-            ">= 200k",
+            ">= 1.0M",
             status("motor_4096_steps_per_s"),
         ),
         (
@@ -629,7 +772,7 @@ def table(r: dict[str, Any]) -> str:
             "",
             "PPO on CartPole-v1",
             r["cartpole_ppo_steps_per_s"],
-            ">= 0.8x",
+            ">= 0.9x",
             status("ppo_vs_cartpole_ppo"),
         ),
         (
@@ -638,6 +781,24 @@ def table(r: dict[str, Any]) -> str:
             "",
             "PPO on CartPole-v1",
             r["cartpole_ppo_steps_per_s"],
+            ">= 1.0x",
+            status("ppo_sb3_vs_cartpole_ppo"),
+        ),
+        (
+            "fresh process make+reset+step, warm",
+            r["start_warm_s"],
+            "s",
+            "CartPole-v1 fresh process",
+            r["cartpole_start_s"],
+            "<= 2 s",
+            status("start_warm_s"),
+        ),
+        (
+            "  the same, cold Numba cache",
+            r["start_cold_s"],
+            "s",
+            "CartPole-v1 fresh process",
+            r["cartpole_start_s"],
             "",
             "",
         ),
@@ -647,7 +808,7 @@ def table(r: dict[str, Any]) -> str:
             "MB",
             "same process after imports",
             r["batch_rss_baseline_mb"],
-            "<= 500 MB",
+            "<= 300 MB",
             status("batch_rss_mb"),
         ),
     ]
@@ -689,12 +850,83 @@ def table(r: dict[str, Any]) -> str:
     return "\n".join(out)
 
 
+def scaling_table(r: dict[str, Any]) -> str:
+    """The scaling table: env-steps/s per N at each thread count, the ideal and efficiency."""
+    threads = [str(k) for k in r["scaling_threads"]]
+    rates, ideal, eff = (
+        r["scaling_env_steps_per_s"],
+        r["scaling_ideal_env_steps_per_s"],
+        r["scaling_efficiency"],
+    )
+    head = ["N"] + [f"{k} thread{'s' if k != '1' else ''}" for k in threads]
+    for k in threads[1:]:
+        head += [f"ideal ({k})", f"efficiency ({k})"]
+    body = []
+    for n in sorted(rates["1"], key=int):
+        row = [f"{int(n):,}"] + [_fmt(rates[k][n], "") for k in threads]
+        for k in threads[1:]:
+            row += [_fmt(ideal[k][n], ""), f"{eff[k][n]:.2f}"]
+        body.append(row)
+    widths = [max(len(row[i]) for row in [head, *body]) for i in range(len(head))]
+
+    def line(row: list[str]) -> str:
+        return "  ".join(c.rjust(w) for c, w in zip(row, widths, strict=True))
+
+    return "\n".join(
+        [
+            "scaling: native batch env env-steps/s against N, by Numba threads "
+            "(ideal: k x the 1-thread figure; efficiency: measured / ideal)",
+            line(head),
+            line(["-" * w for w in widths]),
+            *(line(row) for row in body),
+        ]
+    )
+
+
+def plot_scaling(r: dict[str, Any], path: str | os.PathLike[str]) -> None:
+    """Draw the scaling table into the PNG ``path``: env-steps/s against N, log-log, one line
+    per thread count, the ideal lines dashed."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    try:
+        for i, k in enumerate(str(k) for k in r["scaling_threads"]):
+            sizes = sorted(r["scaling_env_steps_per_s"][k], key=int)
+            color = f"C{i}"
+            ax.plot(
+                [int(n) for n in sizes],
+                [r["scaling_env_steps_per_s"][k][n] for n in sizes],
+                "o-",
+                color=color,
+                label=f"{k} thread{'s' if k != '1' else ''}",
+            )
+            if k != "1":
+                ax.plot(
+                    [int(n) for n in sizes],
+                    [r["scaling_ideal_env_steps_per_s"][k][n] for n in sizes],
+                    "--",
+                    color=color,
+                    label=f"ideal, {k} threads",
+                )
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("batch size N [envs]")
+        ax.set_ylabel("throughput [env-steps/s]")
+        ax.set_title(f"{ENV_ID.removeprefix('robotino_gym/')} native batch env: throughput vs N")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(path, dpi=120)
+    finally:
+        plt.close(fig)
+
+
 def parse_args(argv: list[str] | None = None) -> Args:
     defaults = Args()
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
     parser.add_argument("--quick", action="store_true", help="under two minutes, every key")
     parser.add_argument("--json", default=defaults.json, help="write the results to this file")
     parser.add_argument("--repeats", type=int, default=defaults.repeats, help="repeats per figure")
+    parser.add_argument("--plot", default=defaults.plot, help="draw the scaling table (PNG)")
     for name in ("smoke", "rss_child", "rss_steps", "task_pool"):
         value = getattr(defaults, name)
         flag = "--" + name.replace("_", "-")
@@ -720,19 +952,30 @@ def main(argv: list[str] | None = None) -> dict[str, Any] | None:
         if not math.isfinite(value):
             raise RuntimeError(f"benchmark figure {key} is not finite: {value}")
     print(table(results))
+    print()
+    print(scaling_table(results))
     if args.json:
         atomic_write_json(args.json, results, indent=2)
+    if args.plot:
+        plot_scaling(results, args.plot)
     return results
 
 
 def _numbers(results: dict[str, Any]) -> list[tuple[str, float]]:
-    """The top-level figures (and per-N entries) of ``results`` as ``(key, value)``."""
+    """The top-level figures (and their per-N, per-thread entries) of ``results`` as
+    ``(key, value)``."""
+
+    def entries(key: str, value: Any) -> list[tuple[str, float]]:
+        if isinstance(value, dict):
+            return [e for n, v in value.items() for e in entries(f"{key}[{n}]", v)]
+        return [(key, float(value))]
+
     out = []
     for key, value in results.items():
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             out.append((key, float(value)))
-        elif key.endswith("_per_s") and isinstance(value, dict):
-            out += [(f"{key}[{n}]", float(v)) for n, v in value.items()]
+        elif key.endswith(("_per_s", "_efficiency")) and isinstance(value, dict):
+            out += entries(key, value)
     return out
 
 

@@ -28,8 +28,12 @@ SCALARS = (
     "ppo_sb3_batch_steps_per_s",
     "batch_rss_mb",
     "episodes_per_s",
+    "start_cold_s",
+    "start_warm_s",
+    "cartpole_start_s",
 )
 PER_N = ("batch_env_steps_per_s", "cartpole_vec_steps_per_s")
+SCALING = ("scaling_env_steps_per_s", "scaling_ideal_env_steps_per_s", "scaling_efficiency")
 
 
 def _is_number(x: object) -> bool:
@@ -38,8 +42,9 @@ def _is_number(x: object) -> bool:
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bench") / "results.json"
-    printed = bench.main(["--smoke", "--json", str(out)])
+    folder = tmp_path_factory.mktemp("bench")
+    out, plot = folder / "results.json", folder / "scaling.png"
+    printed = bench.main(["--smoke", "--json", str(out), "--plot", str(plot)])
     return out, printed, json.loads(out.read_text())
 
 
@@ -52,10 +57,36 @@ def test_smoke_run_writes_every_key_as_a_number(smoke):
         assert all(_is_number(v) and v > 0 for v in data[key].values()), key
     assert data["reset_ms_p95"] >= data["reset_ms_median"] > 0
     assert data["batch_rss_mb"] > data["batch_rss_baseline_mb"] > 0
+    # a fresh process that also imports this package and makes its env outlasts one that
+    # only resets CartPole
+    assert min(data["start_cold_s"], data["start_warm_s"]) > data["cartpole_start_s"] > 0
+    assert data["budget"]["start_repeats"] == len(data["samples"]["start_cold_s"]) == 1
     machine = data["machine"]
     assert machine["cpu_count"] >= 1 and machine["python"] and machine["numpy"]
-    # the write was atomic: no temporary file left beside the result
-    assert [p.name for p in path.parent.iterdir()] == [path.name]
+    # the write was atomic: no temporary file left beside the result (the plot is its own file)
+    assert sorted(p.name for p in path.parent.iterdir()) == sorted([path.name, "scaling.png"])
+
+
+def test_scaling_table_has_every_point_and_its_ideal(smoke):
+    path, results, data = smoke
+    threads = data["scaling_threads"]
+    assert threads[0] == 1 and set(threads) <= set(bench.SCALING_THREADS)
+    for key in SCALING:
+        assert sorted(data[key], key=int) == [str(k) for k in threads], key
+        for by_n in data[key].values():
+            assert sorted(by_n, key=int) == ["1", "16"], key
+            assert all(_is_number(v) and v > 0 for v in by_n.values()), key
+    rates, ideal = data["scaling_env_steps_per_s"], data["scaling_ideal_env_steps_per_s"]
+    for k in threads:
+        for n, rate in rates[str(k)].items():
+            assert ideal[str(k)][n] == pytest.approx(k * rates["1"][n])
+            assert data["scaling_efficiency"][str(k)][n] == pytest.approx(rate / ideal[str(k)][n])
+    assert data["scaling_efficiency"]["1"] == {"1": 1.0, "16": 1.0}
+    text = bench.scaling_table(results)
+    assert text.splitlines()[1].split()[:3] == ["N", "1", "thread"]
+    assert len(text.splitlines()) == 3 + 2  # title, head, rule, one row per N
+    png = (path.parent / "scaling.png").read_bytes()
+    assert png.startswith(b"\x89PNG\r\n\x1a\n") and len(png) > 10_000
 
 
 def test_targets_and_verdicts_follow_the_figures(smoke):
@@ -67,24 +98,30 @@ def test_targets_and_verdicts_follow_the_figures(smoke):
         "batch_4096_vs_cartpole_vec": d["batch_env_steps_per_s"]["4096"]
         / d["cartpole_vec_steps_per_s"]["4096"],
         "motor_4096_steps_per_s": d["motor_batch_env_steps_per_s"],
-        "reset_ms_median": d["reset_ms_median"],
         "ppo_vs_cartpole_ppo": d["ppo_steps_per_s"] / d["cartpole_ppo_steps_per_s"],
+        "ppo_sb3_vs_cartpole_ppo": d["ppo_sb3_batch_steps_per_s"] / d["cartpole_ppo_steps_per_s"],
+        "reset_ms_median": d["reset_ms_median"],
+        "start_warm_s": d["start_warm_s"],
         "batch_rss_mb": d["batch_rss_mb"],
     }
+    # issue 11's targets
     thresholds = {
         "single_env_vs_cartpole": 0.5,
-        "batch_4096_steps_per_s": 2e6,
-        "batch_4096_vs_cartpole_vec": 15.0,
-        "motor_4096_steps_per_s": 2e5,
-        "reset_ms_median": 5.0,
-        "ppo_vs_cartpole_ppo": 0.8,
-        "batch_rss_mb": 500.0,
+        "batch_4096_steps_per_s": 4e6,
+        "batch_4096_vs_cartpole_vec": 30.0,
+        "motor_4096_steps_per_s": 1e6,
+        "ppo_vs_cartpole_ppo": 0.9,
+        "ppo_sb3_vs_cartpole_ppo": 1.0,
+        "reset_ms_median": 2.0,
+        "start_warm_s": 2.0,
+        "batch_rss_mb": 300.0,
     }
+    assert set(measured) == set(thresholds) == set(d["targets"])
     for name, value in measured.items():
         t = d["targets"][name]
         assert t["threshold"] == thresholds[name]
         assert t["measured"] == pytest.approx(value)
-        at_most = name in ("reset_ms_median", "batch_rss_mb")
+        at_most = name in ("reset_ms_median", "start_warm_s", "batch_rss_mb")
         assert d["met"][name] is (value <= t["threshold"] if at_most else value >= t["threshold"])
 
 
@@ -94,6 +131,7 @@ def test_table_shows_each_verdict(smoke):
     for t in bench.TARGETS:
         assert ("PASS  " if results["met"][t.name] else "MISS  ") + t.text in text
     assert "batch env N=4096 env-steps/s" in text and "CartPole sync-vector N=4096" in text
+    assert "the same, cold Numba cache" in text  # reported, without a target
 
 
 def test_atomic_write_json_replaces_atomically_and_keeps_old_file_on_error(tmp_path):

@@ -175,10 +175,23 @@ class Target:
     """``"min"`` (figure at least threshold) or ``"max"`` (at most)"""
     threshold: float
     measure: Callable[[dict[str, Any]], float]
+    unit: str
+    """of the threshold: ``"x"`` (a ratio), ``"env-steps/s"``, ``"ms"``, ``"s"``, ``"MB"``"""
 
     def met(self, results: dict[str, Any]) -> bool:
         value = self.measure(results)
         return value >= self.threshold if self.bound == "min" else value <= self.threshold
+
+    @property
+    def short(self) -> str:
+        """The bound as the table's target column shows it (``>= 0.5x``, ``<= 2 ms``)."""
+        op = ">=" if self.bound == "min" else "<="
+        t = self.threshold
+        if self.unit == "x":
+            return f"{op} {t:.1f}x" if t < 10 else f"{op} {t:.0f}x"
+        if self.unit == "env-steps/s":
+            return f"{op} {t / 1e6:.1f}M"
+        return f"{op} {t:g} {self.unit}"
 
 
 TARGETS = (
@@ -188,6 +201,7 @@ TARGETS = (
         "min",
         0.5,
         lambda r: r["single_env_steps_per_s"] / r["cartpole_steps_per_s"],
+        unit="x",
     ),
     Target(
         "batch_4096_steps_per_s",
@@ -195,6 +209,7 @@ TARGETS = (
         "min",
         4e6,
         lambda r: r["batch_env_steps_per_s"]["4096"],
+        unit="env-steps/s",
     ),
     Target(
         "batch_4096_vs_cartpole_vec",
@@ -202,6 +217,7 @@ TARGETS = (
         "min",
         30.0,
         lambda r: r["batch_env_steps_per_s"]["4096"] / r["cartpole_vec_steps_per_s"]["4096"],
+        unit="x",
     ),
     Target(
         "motor_4096_steps_per_s",
@@ -209,6 +225,7 @@ TARGETS = (
         "min",
         1e6,
         lambda r: r["motor_batch_env_steps_per_s"],
+        unit="env-steps/s",
     ),
     Target(
         "ppo_vs_cartpole_ppo",
@@ -216,6 +233,7 @@ TARGETS = (
         "min",
         0.9,
         lambda r: r["ppo_steps_per_s"] / r["cartpole_ppo_steps_per_s"],
+        unit="x",
     ),
     Target(
         "ppo_sb3_vs_cartpole_ppo",
@@ -223,14 +241,23 @@ TARGETS = (
         "min",
         1.0,
         lambda r: r["ppo_sb3_batch_steps_per_s"] / r["cartpole_ppo_steps_per_s"],
+        unit="x",
     ),
-    Target("reset_ms_median", "reset median <= 2 ms", "max", 2.0, lambda r: r["reset_ms_median"]),
+    Target(
+        "reset_ms_median",
+        "reset median <= 2 ms",
+        "max",
+        2.0,
+        lambda r: r["reset_ms_median"],
+        unit="ms",
+    ),
     Target(
         "start_warm_s",
         "fresh process gym.make + reset + step, warm Numba cache <= 2 s",
         "max",
         2.0,
         lambda r: r["start_warm_s"],
+        unit="s",
     ),
     Target(
         "batch_rss_mb",
@@ -238,6 +265,7 @@ TARGETS = (
         "max",
         300.0,
         lambda r: r["batch_rss_mb"],
+        unit="MB",
     ),
 )
 
@@ -689,8 +717,14 @@ def table(r: dict[str, Any]) -> str:
     """The results as a text table: figure, reference, ratio, target, PASS/MISS."""
     met = r["met"]
 
-    def status(*names: str) -> str:
-        return " ".join("PASS" if met[n] else "MISS" for n in names)
+    by_name = {t.name: t for t in TARGETS}
+
+    def verdict(*names: str) -> tuple[str, str]:
+        """The target column and the status column of a row checked by the targets ``names``."""
+        return (
+            ", ".join(by_name[n].short for n in names),
+            " ".join("PASS" if met[n] else "MISS" for n in names),
+        )
 
     rows: list[tuple[str, float, str, str, float, str, str]] = [
         (
@@ -699,8 +733,7 @@ def table(r: dict[str, Any]) -> str:
             "",
             "CartPole-v1 (gym.make)",
             r["cartpole_steps_per_s"],
-            ">= 0.5x",
-            status("single_env_vs_cartpole"),
+            *verdict("single_env_vs_cartpole"),
         ),
         (
             f"full episodes/s ({r['episode_steps_mean']:.0f} steps)",
@@ -717,8 +750,7 @@ def table(r: dict[str, Any]) -> str:
             "ms",
             "CartPole-v1 reset",
             r["cartpole_reset_ms_median"],
-            "<= 2 ms",
-            status("reset_ms_median"),
+            *verdict("reset_ms_median"),
         ),
         (
             "reset latency p95",
@@ -743,8 +775,7 @@ def table(r: dict[str, Any]) -> str:
         k = str(n)
         target, st = "", ""
         if n == 4096:
-            target = ">= 4.0M, >= 30x"
-            st = status("batch_4096_steps_per_s", "batch_4096_vs_cartpole_vec")
+            target, st = verdict("batch_4096_steps_per_s", "batch_4096_vs_cartpole_vec")
         rows.append(
             (
                 f"batch env N={n} env-steps/s",
@@ -763,8 +794,7 @@ def table(r: dict[str, Any]) -> str:
             "",
             "first_order N=4096",
             r["batch_env_steps_per_s"]["4096"],
-            ">= 1.0M",
-            status("motor_4096_steps_per_s"),
+            *verdict("motor_4096_steps_per_s"),
         ),
         (
             "PPO steps/s (DummyVecEnv)",
@@ -772,8 +802,7 @@ def table(r: dict[str, Any]) -> str:
             "",
             "PPO on CartPole-v1",
             r["cartpole_ppo_steps_per_s"],
-            ">= 0.9x",
-            status("ppo_vs_cartpole_ppo"),
+            *verdict("ppo_vs_cartpole_ppo"),
         ),
         (
             "PPO steps/s (make_sb3_vec_env)",
@@ -781,8 +810,7 @@ def table(r: dict[str, Any]) -> str:
             "",
             "PPO on CartPole-v1",
             r["cartpole_ppo_steps_per_s"],
-            ">= 1.0x",
-            status("ppo_sb3_vs_cartpole_ppo"),
+            *verdict("ppo_sb3_vs_cartpole_ppo"),
         ),
         (
             "fresh process make+reset+step, warm",
@@ -790,8 +818,7 @@ def table(r: dict[str, Any]) -> str:
             "s",
             "CartPole-v1 fresh process",
             r["cartpole_start_s"],
-            "<= 2 s",
-            status("start_warm_s"),
+            *verdict("start_warm_s"),
         ),
         (
             "  the same, cold Numba cache",
@@ -808,8 +835,7 @@ def table(r: dict[str, Any]) -> str:
             "MB",
             "same process after imports",
             r["batch_rss_baseline_mb"],
-            "<= 300 MB",
-            status("batch_rss_mb"),
+            *verdict("batch_rss_mb"),
         ),
     ]
     head = ("figure", "value", "reference (same run)", "ref. value", "ratio", "target", "status")

@@ -130,6 +130,11 @@ def test_table_shows_each_verdict(smoke):
     text = bench.table(results)
     for t in bench.TARGETS:
         assert ("PASS  " if results["met"][t.name] else "MISS  ") + t.text in text
+    shorts = [t.short for t in bench.TARGETS]  # the target column, from the same thresholds
+    assert shorts == (
+        ">= 0.5x ; >= 4.0M ; >= 30x ; >= 1.0M ; >= 0.9x ; >= 1.0x ; <= 2 ms ; <= 2 s ; <= 300 MB"
+    ).split(" ; ")
+    assert all(s in text for s in shorts)
     assert "batch env N=4096 env-steps/s" in text and "CartPole sync-vector N=4096" in text
     assert "the same, cold Numba cache" in text  # reported, without a target
 

@@ -397,22 +397,3 @@ def test_unchecked_step_equals_checked_step(name):
     np.testing.assert_array_equal(plant.step(s, cmd, 0.02, check=False), plant.step(s, cmd, 0.02))
     with pytest.raises(ValueError, match="command must be finite"):
         plant.step(s, np.full((2, 3), np.nan), 0.02)
-
-
-@pytest.mark.parametrize("name", ["first_order", "motor"])
-def test_randomised_values_round_trip(name):
-    """``randomised_values`` reads what ``randomise_plant`` draws; ``with_randomised_values``
-    writes per-robot values back (the batch env's per-robot plants)."""
-    nominal = make_plant(name)
-    drawn = randomise_plant(nominal, np.random.default_rng(3), 0.1, (22.5, 24.0))
-    values = drawn.randomised_values()
-    assert set(values) == set(nominal.randomised_values())
-    rebuilt = nominal.with_randomised_values(values)
-    s = nominal.initial_state(np.zeros(3))
-    cmd = np.array([0.3, -0.2, 1.0])
-    np.testing.assert_array_equal(rebuilt.step(s, cmd, 0.02), drawn.step(s, cmd, 0.02))
-    batch = {k: np.stack([v, nominal.randomised_values()[k]]) for k, v in values.items()}
-    pair = nominal.with_randomised_values(batch)
-    out = pair.step(np.stack([s, s]), np.stack([cmd, cmd]), 0.02)
-    np.testing.assert_array_equal(out[0], drawn.step(s, cmd, 0.02))
-    np.testing.assert_array_equal(out[1], nominal.step(s, cmd, 0.02))

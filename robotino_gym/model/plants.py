@@ -28,7 +28,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, ClassVar, Protocol, TypeVar
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -53,8 +53,6 @@ WHEEL_ANGLES = slice(6, 9)
 BASE_STATE_SIZE = 9
 
 _S3 = math.sqrt(3.0)
-#: What randomisation changes in the physical plants' parameters (``k_e`` follows ``k_t``).
-_RANDOMISED = (*RANDOMISED_FIELDS, "k_e")
 
 
 class Plant(Protocol):
@@ -68,10 +66,6 @@ class Plant(Protocol):
     def state_size(self) -> int: ...
 
     def initial_state(self, pose: ArrayLike, twist: ArrayLike | None = None) -> NDArray: ...
-
-    def randomised_values(self) -> dict[str, NDArray]: ...
-
-    def with_randomised_values(self, values: dict[str, NDArray]) -> Plant: ...
 
     def step(
         self, state: ArrayLike, command: ArrayLike, dt: float, *, check: bool = True
@@ -134,7 +128,6 @@ def rigid_body_derivative(
 
 
 # --- base ------------------------------------------------------------------------------------
-_P = TypeVar("_P", bound="_PlantBase")
 
 
 @dataclass(frozen=True)
@@ -149,17 +142,6 @@ class _PlantBase:
 
     def _extras(self, twist: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         return []
-
-    def randomised_values(self) -> dict[str, NDArray[np.float64]]:
-        """The values :func:`randomise_plant` draws, by name: here the parameters of
-        :data:`RANDOMISED_FIELDS` and ``k_e`` (which follows ``k_t``), each of the params'
-        batch shape."""
-        p = self.params
-        return {name: np.asarray(getattr(p, name), dtype=float) for name in _RANDOMISED}
-
-    def with_randomised_values(self: _P, values: dict[str, Any]) -> _P:
-        """This plant with the values of :meth:`randomised_values` replaced (e.g. per robot)."""
-        return replace(self, params=replace(self.params, **values))
 
     def initial_state(self, pose: ArrayLike, twist: ArrayLike | None = None) -> NDArray:
         """State at ``pose`` ``(..., 3)`` moving with body ``twist`` (default at rest).
@@ -258,18 +240,6 @@ class FirstOrderPlant(_PlantBase):
                 raise ValueError(f"{label} must broadcast to (..., 3), got {value.shape}") from None
         if not (math.isfinite(self.panel) and self.panel > 0):
             raise ValueError(f"panel must be > 0 (seconds), got {self.panel!r}")
-
-    def randomised_values(self) -> dict[str, NDArray[np.float64]]:
-        """The values :func:`randomise_plant` draws: ``time_constant`` and ``gain``, each
-        ``(..., 3)``."""
-        values = {n: np.asarray(getattr(self, n), dtype=float) for n in ("time_constant", "gain")}
-        return {
-            n: np.broadcast_to(v, np.broadcast_shapes(v.shape, (3,))) for n, v in values.items()
-        }
-
-    def with_randomised_values(self, values: dict[str, Any]) -> FirstOrderPlant:
-        """This plant with the values of :meth:`randomised_values` replaced (e.g. per robot)."""
-        return replace(self, **values)
 
     def step(
         self, state: ArrayLike, command: ArrayLike, dt: float, *, check: bool = True

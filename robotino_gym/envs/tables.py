@@ -134,8 +134,8 @@ class EpisodeTables:
         self.meta[row, kernels.M_SIDE] = field.side
         # the distance to obstacles is 1-Lipschitz along the path: between samples h apart it
         # is at least the samples' minimum minus h / 2
-        d = field.clearance(self.path[row, :m, :2])[0]
-        self.path_clearance[row] = float(d.min()) - 0.6 * self.spacing[row]  # |dr/ds| <= 1.2
+        d = _least_clearance(self.boxes, row, field.side, self.path, m)
+        self.path_clearance[row] = d - 0.6 * self.spacing[row]  # |dr/ds| <= 1.2
         self.episodes[row] = episode
 
     def _grow(self, k: int, m: int) -> None:
@@ -201,6 +201,16 @@ class EpisodeTables:
         out = np.zeros(n, dtype=np.bool_)
         _collide_rows(self.boxes, self.meta, r, p, dev, float(radius), out)
         return out
+
+
+@njit(cache=True)
+def _least_clearance(boxes, row, side, path, m):
+    """Least clearance (:func:`robotino_gym.envs.kernels.clearance`) of the first ``m`` path
+    samples of ``row``."""
+    d = np.inf
+    for j in range(m):
+        d = min(d, kernels.clearance(boxes, row, side, path[row, j, 0], path[row, j, 1]))
+    return d
 
 
 @njit(cache=True)

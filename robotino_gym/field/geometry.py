@@ -12,9 +12,11 @@ distances are negative inside.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
@@ -210,25 +212,43 @@ def local_segment_box_distance(
     distances and the four corner to segment distances. Intersection is decided by separating
     axes: the rectangle's two axes and the segment's normal.
     """
-    h = half
-    qa = np.maximum(np.abs(la) - h, 0.0)
-    qb = np.maximum(np.abs(lb) - h, 0.0)
-    dist = np.minimum(np.hypot(qa[..., 0], qa[..., 1]), np.hypot(qb[..., 0], qb[..., 1]))
+    a, b, h = np.broadcast_arrays(
+        np.asarray(la, dtype=float), np.asarray(lb, dtype=float), np.asarray(half, dtype=float)
+    )
+    out = np.empty(a.shape[:-1])
+    _segment_box_rows(a.reshape(-1, 2), b.reshape(-1, 2), h.reshape(-1, 2), out.reshape(-1))
+    return out
 
-    d = lb - la
-    dd = d[..., 0] ** 2 + d[..., 1] ** 2
-    inv = np.divide(1.0, dd, out=np.zeros_like(dd), where=dd > 0.0)
-    corners = h[..., None, :] * np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
-    ca = corners - la[..., None, :]  # (..., 4, 2)
-    dots = ca[..., 0] * d[..., None, 0] + ca[..., 1] * d[..., None, 1]
-    t = np.clip(dots * inv[..., None], 0.0, 1.0)
-    gx = ca[..., 0] - t * d[..., None, 0]
-    gy = ca[..., 1] - t * d[..., None, 1]
-    dist = np.minimum(dist, np.sqrt(np.min(gx * gx + gy * gy, axis=-1)))
 
-    lo = np.minimum(la, lb)
-    hi = np.maximum(la, lb)
-    separated = np.any((lo > h) | (hi < -h), axis=-1)
-    side = d[..., None, 0] * ca[..., 1] - d[..., None, 1] * ca[..., 0]  # (..., 4)
-    separated |= np.all(side > 0.0, axis=-1) | np.all(side < 0.0, axis=-1)
-    return np.where(separated, dist, 0.0)
+@njit(cache=True)
+def _segment_box_rows(a, b, half, out):
+    for n in range(a.shape[0]):
+        out[n] = segment_box_gap(a[n, 0], a[n, 1], b[n, 0], b[n, 1], half[n, 0], half[n, 1])
+
+
+@njit(cache=True)
+def segment_box_gap(ax, ay, bx, by, hx, hy):
+    """:func:`local_segment_box_distance` of one segment ``(ax, ay) -> (bx, by)`` and one
+    rectangle of half extents ``(hx, hy)`` centred at the origin (compiled)."""
+    dist = min(
+        math.hypot(max(abs(ax) - hx, 0.0), max(abs(ay) - hy, 0.0)),
+        math.hypot(max(abs(bx) - hx, 0.0), max(abs(by) - hy, 0.0)),
+    )
+    dx, dy = bx - ax, by - ay
+    dd = dx**2 + dy**2
+    inv = 1.0 / dd if dd > 0.0 else 0.0
+    gap = np.inf
+    above = below = True  # every corner on the left of the segment's line, or every on its right
+    for k in range(4):
+        cx = hx if k == 0 or k == 3 else -hx
+        cy = hy if k < 2 else -hy
+        cax, cay = cx - ax, cy - ay
+        t = min(max((cax * dx + cay * dy) * inv, 0.0), 1.0)
+        gx, gy = cax - t * dx, cay - t * dy
+        gap = min(gap, gx * gx + gy * gy)
+        side = dx * cay - dy * cax
+        above = above and side > 0.0
+        below = below and side < 0.0
+    dist = min(dist, math.sqrt(gap))
+    separated = min(ax, bx) > hx or max(ax, bx) < -hx or min(ay, by) > hy or max(ay, by) < -hy
+    return dist if separated or above or below else 0.0

@@ -36,11 +36,12 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 from scipy.sparse.csgraph import shortest_path
 
-from robotino_gym.field.geometry import Boxes, Obstacle, local_segment_box_distance
+from robotino_gym.field.geometry import Boxes, Obstacle, segment_box_gap
 from robotino_gym.field.llsf import ROBOT_RADIUS, Field, LLSFField, Location
 
 __all__ = ["ARC_SIDES", "PlannedPath", "Task", "plan", "random_task", "spline_points"]
@@ -142,25 +143,37 @@ def _clear_of_boxes(a: ArrayLike, b: ArrayLike, boxes: Boxes, inflate: float) ->
     a, b = a.reshape(-1, 2), b.reshape(-1, 2)
     if len(boxes) == 0 or a.shape[0] == 0:
         return np.ones(shape, dtype=bool)
-    # Centre to segment distance, (N, M).
-    d = b - a
-    dd = np.einsum("ni,ni->n", d, d)
-    inv = np.divide(1.0, dd, out=np.zeros_like(dd), where=dd > 0.0)
-    ca = boxes.centers[None, :, :] - a[:, None, :]
-    t = np.clip(np.einsum("nmi,ni->nm", ca, d) * inv[:, None], 0.0, 1.0)
-    gap = ca - t[..., None] * d[:, None, :]
+    clear = np.empty(a.shape[0], dtype=np.bool_)
     reach = inflate + np.hypot(boxes.half[:, 0], boxes.half[:, 1])
-    near_n, near_m = np.nonzero(np.einsum("nmi,nmi->nm", gap, gap) < reach**2)
-    clear = np.ones(a.shape[0], dtype=bool)
-    if near_n.size:
-        c, s = boxes.cos[near_m], boxes.sin[near_m]
-        ra = a[near_n] - boxes.centers[near_m]
-        rb = b[near_n] - boxes.centers[near_m]
-        la = np.stack((ra[:, 0] * c + ra[:, 1] * s, ra[:, 1] * c - ra[:, 0] * s), axis=-1)
-        lb = np.stack((rb[:, 0] * c + rb[:, 1] * s, rb[:, 1] * c - rb[:, 0] * s), axis=-1)
-        dist = local_segment_box_distance(la, lb, boxes.half[near_m])
-        clear[near_n[dist < inflate - _TOL]] = False
+    _clear_rows(a, b, boxes.centers, boxes.half, boxes.cos, boxes.sin, reach, inflate, clear)
     return clear.reshape(shape)
+
+
+@njit(cache=True)
+def _clear_rows(a, b, centers, half, cos, sin, reach, inflate, out):
+    for n in range(a.shape[0]):
+        ax, ay = a[n, 0], a[n, 1]
+        dx, dy = b[n, 0] - ax, b[n, 1] - ay
+        dd = dx * dx + dy * dy
+        inv = 1.0 / dd if dd > 0.0 else 0.0
+        clear = True
+        for m in range(centers.shape[0]):
+            cax, cay = centers[m, 0] - ax, centers[m, 1] - ay
+            t = min(max((cax * dx + cay * dy) * inv, 0.0), 1.0)
+            gx, gy = cax - t * dx, cay - t * dy
+            if gx * gx + gy * gy >= reach[m] ** 2:
+                continue  # farther than the rectangle's circumcircle plus inflate
+            c, s = cos[m], sin[m]
+            rax, ray = ax - centers[m, 0], ay - centers[m, 1]
+            rbx, rby = b[n, 0] - centers[m, 0], b[n, 1] - centers[m, 1]
+            dist = segment_box_gap(
+                rax * c + ray * s, ray * c - rax * s, rbx * c + rby * s, rby * c - rbx * s,
+                half[m, 0], half[m, 1],
+            )  # fmt: skip
+            if dist < inflate - _TOL:
+                clear = False
+                break
+        out[n] = clear
 
 
 @lru_cache(maxsize=32)

@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit, prange
 
 from robotino_gym.control.cascade import cascade_command
+from robotino_gym.field.geometry import box_distance
 from robotino_gym.metrics import N_SUMS, accumulate
 from robotino_gym.model.kernels import body_twist, plant_step, wrap
 from robotino_gym.model.odometry import dead_reckoning_step
@@ -272,14 +273,13 @@ def clearance(boxes, row: int, side: float, px: float, py: float) -> float:
     (:meth:`robotino_gym.field.Boxes.signed_distance`)."""
     d = min(min(py, side - px), min(side - py, px))
     for b in range(boxes.shape[1]):
-        dx = px - boxes[row, b, B_CX]
-        dy = py - boxes[row, b, B_CY]
-        cos, sin = boxes[row, b, B_COS], boxes[row, b, B_SIN]
-        qx = abs(dx * cos + dy * sin) - boxes[row, b, B_HX]
-        qy = abs(dy * cos - dx * sin) - boxes[row, b, B_HY]
-        inside = min(max(qx, qy), 0.0)
-        ox, oy = max(qx, 0.0), max(qy, 0.0)
-        d = min(d, math.sqrt(ox * ox + oy * oy) + inside)
+        d = min(
+            d,
+            box_distance(
+                px, py, boxes[row, b, B_CX], boxes[row, b, B_CY], boxes[row, b, B_HX],
+                boxes[row, b, B_HY], boxes[row, b, B_COS], boxes[row, b, B_SIN],
+            ),
+        )  # fmt: skip
     return d
 
 

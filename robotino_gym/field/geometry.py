@@ -119,26 +119,33 @@ class Boxes:
     def signed_distance(self, points: ArrayLike) -> NDArray[np.float64]:
         """Signed distance from points ``(..., 2)`` to every rectangle, shape ``(..., M)`` [m]."""
         p = np.asarray(points, dtype=float)
-        dx = p[..., None, 0] - self.centers[..., 0]
-        dy = p[..., None, 1] - self.centers[..., 1]
-        # q = |local| - half; in-place arithmetic, this runs for every robot at every step.
-        qx = np.abs(dx * self.cos + dy * self.sin)
-        qx -= self.half[..., 0]
-        dy *= self.cos
-        dx *= self.sin
-        dy -= dx
-        qy = np.abs(dy, out=dy)
-        qy -= self.half[..., 1]
-        inside = np.maximum(qx, qy)
-        np.minimum(inside, 0.0, out=inside)
-        np.maximum(qx, 0.0, out=qx)
-        np.maximum(qy, 0.0, out=qy)
-        qx *= qx
-        qy *= qy
-        qx += qy
-        np.sqrt(qx, out=qx)
-        qx += inside
-        return qx
+        flat = np.ascontiguousarray(p.reshape(-1, 2))
+        out = np.empty((flat.shape[0], len(self.names)))
+        _box_distance_rows(flat, self.centers, self.half, self.cos, self.sin, out)
+        return out.reshape(*p.shape[:-1], len(self.names))
+
+
+@njit(cache=True)
+def box_distance(px, py, cx, cy, hx, hy, cos, sin):
+    """Signed distance [m] from ``(px, py)`` to one oriented rectangle: centre ``(cx, cy)``, half
+    extents ``(hx, hy)`` along its own axes, facing ``(cos, sin)``; negative inside (compiled,
+    behind :meth:`Boxes.signed_distance`)."""
+    dx, dy = px - cx, py - cy
+    qx = abs(dx * cos + dy * sin) - hx
+    qy = abs(dy * cos - dx * sin) - hy
+    inside = min(max(qx, qy), 0.0)
+    ox, oy = max(qx, 0.0), max(qy, 0.0)
+    return math.sqrt(ox * ox + oy * oy) + inside
+
+
+@njit(cache=True)
+def _box_distance_rows(points, centers, half, cos, sin, out):
+    for n in range(points.shape[0]):
+        for m in range(centers.shape[0]):
+            out[n, m] = box_distance(
+                points[n, 0], points[n, 1], centers[m, 0], centers[m, 1], half[m, 0], half[m, 1],
+                cos[m], sin[m],
+            )  # fmt: skip
 
 
 def box_signed_distance(

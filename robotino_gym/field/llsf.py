@@ -24,9 +24,10 @@ from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from robotino_gym.field.geometry import WALL_NAMES, Boxes, Obstacle, wall_distance
+from robotino_gym.field.geometry import WALL_NAMES, Boxes, Obstacle, box_distance, wall_distance
 from robotino_gym.model.params import CHASSIS_RADIUS
 
 __all__ = [
@@ -140,9 +141,12 @@ class _FieldQueries:
         index:
             ``(...)`` index into :attr:`obstacle_names`.
         """
-        d = self.distances(points)
-        index = np.argmin(d, axis=-1)
-        return np.take_along_axis(d, index[..., None], axis=-1)[..., 0], index
+        p = np.asarray(points, dtype=float)
+        flat = np.ascontiguousarray(p.reshape(-1, 2))
+        d, index = np.empty(flat.shape[0]), np.empty(flat.shape[0], dtype=np.intp)
+        b = self.boxes
+        _nearest_rows(flat, b.centers, b.half, b.cos, b.sin, float(self.side), d, index)
+        return d.reshape(p.shape[:-1]), index.reshape(p.shape[:-1])
 
     def collides(self, points: ArrayLike, radius: float = ROBOT_RADIUS) -> NDArray[np.bool_]:
         """Whether a disk of ``radius`` [m] at points ``(..., 2)`` touches an obstacle."""
@@ -154,6 +158,26 @@ class _FieldQueries:
         """Name of and signed distance [m] to the obstacle nearest to one point ``(2,)``."""
         d, i = self.clearance(np.asarray(point, dtype=float)[:2])
         return self.obstacle_names[int(i)], float(d)
+
+
+@njit(cache=True)
+def _nearest_rows(points, centers, half, cos, sin, side, d, index):
+    """The least of :meth:`LLSFField.distances` of each point and its index (the first on a
+    tie, as ``argmin``)."""
+    m = centers.shape[0]
+    for n in range(points.shape[0]):
+        px, py = points[n, 0], points[n, 1]
+        best, k = np.inf, 0
+        for j in range(m):
+            dist = box_distance(px, py, centers[j, 0], centers[j, 1], half[j, 0], half[j, 1],
+                                cos[j], sin[j])  # fmt: skip
+            if dist < best:
+                best, k = dist, j
+        walls = (py, side - px, side - py, px)  # WALL_NAMES' order
+        for j in range(4):
+            if walls[j] < best:
+                best, k = walls[j], m + j
+        d[n], index[n] = best, k
 
 
 def _check_side(side: float) -> None:

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import curve_fit
 
 from robotino_gym.model.plants import TWIST, Plant
 
@@ -42,6 +41,8 @@ def fit_first_order(t: ArrayLike, y: ArrayLike, step: float) -> tuple[float, flo
     k0 = y[-1] / step
     reached = np.nonzero(y / (step * k0) >= 1.0 - math.exp(-1.0))[0] if k0 > 0 else np.empty(0, int)
     t0 = t[reached[0]] if len(reached) and t[reached[0]] > 0 else (t[-1] - t[0]) / 5.0
+    from scipy.optimize import curve_fit  # imported on first use: no env step needs it
+
     (k, tc), _ = curve_fit(
         lambda tt, k, tc: _first_order(tt, k, tc, step),
         t,

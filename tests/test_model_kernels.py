@@ -1,6 +1,7 @@
 """The compiled per-robot plant step against the plants' public API, row by row and robot by
 robot, and the same kernels run as plain Python."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -39,6 +40,24 @@ def _batch(name, options, n=4, seed=0):
     return plant, state, command
 
 
+def _robot(plant, j):
+    """Robot ``j`` of a plant whose parameters are per-robot arrays, as a plant of its own."""
+    params = plant.params
+    rows = {
+        f.name: np.asarray(getattr(params, f.name))[j]
+        for f in dataclasses.fields(params)
+        if np.ndim(getattr(params, f.name)) > 0
+    }
+    one = dataclasses.replace(plant, params=dataclasses.replace(params, **rows))
+    if plant.name == "first_order":
+        return dataclasses.replace(
+            one,
+            time_constant=np.asarray(plant.time_constant)[j],
+            gain=np.asarray(plant.gain)[j],
+        )
+    return one
+
+
 def _step(plant, state, command, voltage, dt):
     if voltage:
         return plant.step_voltage(state, 30.0 * command, dt)
@@ -55,10 +74,12 @@ def test_plant_step_equals_plant_api_row(name, options, voltage, dt):
     vectors = np.broadcast_to(kernels.plant_vector(plant), (4, kernels.PLANT_VECTOR_SIZE))
     code = kernels.plant_code(plant)
     inputs = 30.0 * command if voltage else command
+    vectors = np.ascontiguousarray(vectors)
     for j in range(4):
-        out = np.full(plant.state_size, np.nan)
-        kernels.plant_step(code, vectors[j], state[j].copy(), inputs[j], voltage, dt, out)
-        np.testing.assert_array_equal(out, expected[j])
+        out = np.full((4, plant.state_size), np.nan)
+        u, v, w = inputs[j]
+        kernels.plant_step(code, vectors, j, state.copy(), u, v, w, voltage, dt, out, j)
+        np.testing.assert_array_equal(out[j], expected[j])
 
 
 @pytest.mark.parametrize(("name", "options", "voltage"), CASES)
@@ -66,8 +87,7 @@ def test_batch_equals_each_robot_alone(name, options, voltage):
     """A batch of robots with different parameters equals each robot alone bit for bit, over
     repeated steps: nothing in a robot's step depends on the others."""
     plant, state, command = _batch(name, options, seed=1)
-    values = plant.randomised_values()
-    alone = [plant.with_randomised_values({k: v[j] for k, v in values.items()}) for j in range(4)]
+    alone = [_robot(plant, j) for j in range(4)]
     vectors = np.broadcast_to(kernels.plant_vector(plant), (4, kernels.PLANT_VECTOR_SIZE))
     for single, row in zip(alone, vectors, strict=True):
         np.testing.assert_array_equal(kernels.plant_vector(single), row)
@@ -110,16 +130,19 @@ from tests.test_model_kernels import CASES, _batch
 out = []
 for name, options, voltage in CASES:
     plant, state, command = _batch(name, options, n=2)
-    vectors = np.broadcast_to(kernels.plant_vector(plant), (2, kernels.PLANT_VECTOR_SIZE))
+    vectors = np.ascontiguousarray(
+        np.broadcast_to(kernels.plant_vector(plant), (2, kernels.PLANT_VECTOR_SIZE))
+    )
     code = kernels.plant_code(plant)
     inputs = 30.0 * command if voltage else command
     for j in range(2):
-        s = state[j].copy()
+        s = state.copy()
         for dt in (0.02, 0.0137):
             new = np.empty_like(s)
-            kernels.plant_step(code, vectors[j], s, inputs[j], voltage, dt, new)
+            u, v, w = inputs[j]
+            kernels.plant_step(code, vectors, j, s, u, v, w, voltage, dt, new, j)
             s = new
-        out.append(s.tolist())
+        out.append(s[j].tolist())
 json.dump(out, sys.stdout)
 """
 

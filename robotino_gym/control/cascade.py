@@ -192,9 +192,9 @@ def _cascade_rows(e, ff, k_p, k_heading, max_speed, max_yaw_rate, out):
 @njit(cache=True)
 def cascade_command(
     x, y, phi, x_ref, y_ref, phi_ref, vx_ref, vy_ref, w_ref, k_p, k_heading, max_speed,
-    max_yaw_rate, du, dv, dw, out,
+    max_yaw_rate, du, dv, dw,
 ):  # fmt: skip
-    """The residual action's command of one robot into ``out`` ``(3,)``: the cascade's command
+    """The residual action's command ``(u, v, w)`` of one robot: the cascade's command
     from the measured pose ``(x, y, phi)`` and the reference pose and world velocity
     (:func:`body_frame_errors`, :func:`cascade_twist_body`), plus the residual ``(du, dv, dw)``
     (already scaled), limited again."""
@@ -204,4 +204,4 @@ def cascade_command(
         c * ex + s * ey, -s * ex + c * ey, ephi, c * vx_ref + s * vy_ref, -s * vx_ref + c * vy_ref,
         w_ref, k_p, k_heading, max_speed, max_yaw_rate,
     )  # fmt: skip
-    out[0], out[1], out[2] = limit(u + du, v + dv, w + dw, max_speed, max_yaw_rate)
+    return limit(u + du, v + dv, w + dw, max_speed, max_yaw_rate)

@@ -211,7 +211,7 @@ class BatchCore:
         # the frames of the last history + 1 steps, most recent first
         self.frames = np.zeros((n, self.config.history + 1, self.frame_dim), dtype=np.float32)
         self.terms = np.zeros((n, len(self.term_names)))
-        self._scratch = np.zeros((n, size + 6))  # new state, command, applied command
+        self._scratch = np.zeros((n, size))  # the new plant state
         self._out = np.zeros((n, 3))  # reward, terminated, truncated
 
     # views of the state arrays (writes go through)
@@ -338,9 +338,8 @@ class BatchCore:
             if not self._pool_filled:
                 self._fill_pool()
         robot, ints, rows = self.robot, self.ints, self.rows
-        robot[idx] = 0.0
-        robot[idx, R_ODO_SCALE : R_ODO_SCALE + 3] = 1.0
         starts = np.zeros((idx.size, 3))
+        odo_scale = np.ones((idx.size, 3))
         for n_i, i in enumerate(idx.tolist()):
             # per-robot draws, in a fixed order, from the robot's own generator
             rng = self.rngs[i]
@@ -362,9 +361,8 @@ class BatchCore:
                 self.plant_params[i] = plant_vector(plant)
             if d.odometry_scale_error > 0:
                 e = d.odometry_scale_error
-                robot[i, R_ODO_SCALE : R_ODO_SCALE + 3] = (
-                    1.0 if clean else 1.0 + rng.uniform(-e, e, 3)
-                )
+                if not clean:
+                    odo_scale[n_i] = 1.0 + rng.uniform(-e, e, 3)
             if self.localisation is not None and not clean:
                 limit = cfg.time_limit_factor * self.tables.duration[rows[i]]
                 fixes = math.ceil((limit + cfg.settle_time) * self.localisation.rate) + 2
@@ -375,6 +373,9 @@ class BatchCore:
                 self.fix_noise[i, :fixes] = rng.normal(0.0, 1.0, (fixes, 3)) * np.asarray(
                     self.localisation.noise_std
                 )
+        # every draw has succeeded: the new episodes replace the old ones
+        robot[idx] = 0.0
+        robot[idx, R_ODO_SCALE : R_ODO_SCALE + 3] = odo_scale
         self.state[idx] = self.nominal_plant.initial_state(starts)
         duration = self.tables.duration[rows[idx]]
         robot[idx, R_TIME_LIMIT] = cfg.time_limit_factor * duration + cfg.settle_time

@@ -432,25 +432,20 @@ def refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, s_gu
 
 
 @njit(cache=True, error_model="numpy")
-def _plant_input(i, icfg, cfg, state, robot, actions, cmd):
-    """Robot ``i``'s action as the plant's input, into ``cmd`` ``(3,)``; returns the reference
+def _plant_input(i, icfg, cfg, state, robot, actions):
+    """Robot ``i``'s action as the plant's input: ``(rate, u, v, w)`` with the reference
     clock's rate."""
     code = icfg[1]
+    a0, a1, a2 = actions[i, 0], actions[i, 1], actions[i, 2]
     if code == 0:
-        cmd[0] = actions[i, 0] * cfg[C_MAX_SPEED]
-        cmd[1] = actions[i, 1] * cfg[C_MAX_SPEED]
-        cmd[2] = actions[i, 2] * cfg[C_MAX_YAW]
-        return 1.0
+        return 1.0, a0 * cfg[C_MAX_SPEED], a1 * cfg[C_MAX_SPEED], a2 * cfg[C_MAX_YAW]
     if code == 1:
         q = cfg[C_MAX_WHEEL]
-        cmd[0], cmd[1], cmd[2] = body_twist(
-            actions[i, 0] * q, actions[i, 1] * q, actions[i, 2] * q, cfg[C_WHEEL_DISTANCE]
-        )
-        return 1.0
+        u, v, w = body_twist(a0 * q, a1 * q, a2 * q, cfg[C_WHEEL_DISTANCE])
+        return 1.0, u, v, w
     if code == 2:
-        for k in range(3):
-            cmd[k] = actions[i, k] * cfg[C_SUPPLY]
-        return 1.0
+        supply = cfg[C_SUPPLY]
+        return 1.0, a0 * supply, a1 * supply, a2 * supply
     rate = 1.0
     vx, vy, vw = robot[i, R_VEL], robot[i, R_VEL + 1], robot[i, R_VEL + 2]
     if icfg[2] == 4:
@@ -461,12 +456,12 @@ def _plant_input(i, icfg, cfg, state, robot, actions, cmd):
     else:
         mx, my, mphi = state[i, 0], state[i, 1], state[i, 2]
     scale, v_max, w_max = cfg[C_RESIDUAL], cfg[C_MAX_SPEED], cfg[C_MAX_YAW]
-    cascade_command(
+    u, v, w = cascade_command(
         mx, my, mphi, robot[i, R_REF], robot[i, R_REF + 1], robot[i, R_REF + 2], vx, vy, vw,
-        cfg[C_KP], cfg[C_KP_HEADING], v_max, w_max, scale * actions[i, 0] * v_max,
-        scale * actions[i, 1] * v_max, scale * actions[i, 2] * w_max, cmd,
+        cfg[C_KP], cfg[C_KP_HEADING], v_max, w_max, scale * a0 * v_max, scale * a1 * v_max,
+        scale * a2 * w_max,
     )  # fmt: skip
-    return rate
+    return rate, u, v, w
 
 
 @njit(cache=True, error_model="numpy")
@@ -519,23 +514,20 @@ def step_robot(
     length = meta[row, M_LENGTH]
     n_act = icfg[2]
     size = state.shape[1]
-    # action to plant input; the scratch row holds the new state, the command, the applied one
-    cmd = scratch[i, size : size + 3]
-    rate = _plant_input(i, icfg, cfg, state, robot, actions, cmd)
+    rate, cu, cv, cw = _plant_input(i, icfg, cfg, state, robot, actions)
     # command latency: a clean robot's command acts at once (its buffer is filled, not used)
     latency = icfg[8]
-    applied = cmd
     if latency:
-        if not clean:
-            applied = scratch[i, size + 3 : size + 6]
-            for k in range(3):
-                applied[k] = pending[i, 0, k]
+        au, av, aw = pending[i, 0, 0], pending[i, 0, 1], pending[i, 0, 2]
         for j in range(latency - 1):
             for k in range(3):
                 pending[i, j, k] = pending[i, j + 1, k]
-        for k in range(3):
-            pending[i, latency - 1, k] = cmd[k]
-    plant_step(icfg[3], plant[i], state[i], applied, icfg[1] == 2, dt, scratch[i, :size])
+        pending[i, latency - 1, 0] = cu
+        pending[i, latency - 1, 1] = cv
+        pending[i, latency - 1, 2] = cw
+        if not clean:
+            cu, cv, cw = au, av, aw
+    plant_step(icfg[3], plant, i, state, cu, cv, cw, icfg[1] == 2, dt, scratch, i)
     for k in range(size):
         state[i, k] = scratch[i, k]
     ints[i, I_STEPS] += 1

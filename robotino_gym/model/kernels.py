@@ -226,32 +226,35 @@ def _motor_entries(plant) -> list[tuple[int | slice, Any]]:
 
 # --- plant step ----------------------------------------------------------------------------------
 @njit(cache=True)
-def plant_step(code, p, state, command, voltage_input, dt, out) -> None:
-    """One robot's plant step: ``out`` ``(state_size,)`` is ``state`` advanced by ``dt > 0``.
+def plant_step(code, p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
+    """One robot's plant step: row ``i`` of ``out`` ``(N, >= state_size)`` is row ``i`` of
+    ``state`` ``(N, state_size)`` advanced by ``dt > 0``.
 
-    ``code`` is :func:`plant_code`, ``p`` the robot's :func:`plant_vector`; ``command`` ``(3,)``
-    is the body-twist set-point or, with ``voltage_input`` (motor plant only), the wheel
-    voltages of the nominal supply (:meth:`MotorPlant.step_voltage`). ``state`` and ``out``
-    are distinct arrays. No checks: see :mod:`robotino_gym.model.plants` for the models.
+    ``code`` is :func:`plant_code`, row ``k`` of ``p`` the robot's :func:`plant_vector`;
+    ``(cu, cv, cw)`` is the body-twist set-point or, with ``voltage_input`` (motor plant only),
+    the wheel voltages of the nominal supply (:meth:`MotorPlant.step_voltage`). ``state`` and
+    ``out`` are distinct arrays. No checks: see :mod:`robotino_gym.model.plants` for the models.
+    Rows are indexed rather than passed as views, so robots stepped in parallel share no
+    reference counts.
     """
     if code == KINEMATIC:
-        _kinematic_step(p, state, command, dt, out)
+        _kinematic_step(p, k, state, cu, cv, cw, dt, out, i)
     elif code == FIRST_ORDER:
-        _first_order_step(p, state, command, dt, out)
+        _first_order_step(p, k, state, cu, cv, cw, dt, out, i)
     else:
-        _motor_step(p, state, command, voltage_input, dt, out)
+        _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i)
 
 
 @njit(cache=True)
-def _kinematic_step(p, state, command, dt, out) -> None:
-    u, v, w = command[0], command[1], command[2]
-    integrate_pose(state, u, v, w, dt, out)
-    out[3], out[4], out[5] = u, v, w
-    q1, q2, q3 = wheel_speeds(u, v, w, p[WHEEL_DISTANCE])
-    to_motor = p[TO_MOTOR]
-    out[6] = state[6] + dt * (q1 * to_motor)
-    out[7] = state[7] + dt * (q2 * to_motor)
-    out[8] = state[8] + dt * (q3 * to_motor)
+def _kinematic_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
+    u, v, w = cu, cv, cw
+    out[i, 0], out[i, 1], out[i, 2] = arc(state[i, 0], state[i, 1], state[i, 2], u, v, w, dt)
+    out[i, 3], out[i, 4], out[i, 5] = u, v, w
+    q1, q2, q3 = wheel_speeds(u, v, w, p[k, WHEEL_DISTANCE])
+    to_motor = p[k, TO_MOTOR]
+    out[i, 6] = state[i, 6] + dt * (q1 * to_motor)
+    out[i, 7] = state[i, 7] + dt * (q2 * to_motor)
+    out[i, 8] = state[i, 8] + dt * (q3 * to_motor)
 
 
 # First-order pose quadrature: composite 4-point Gauss-Legendre rule.
@@ -261,32 +264,36 @@ _W0, _W1, _W2, _W3 = (float(x) for x in _WEIGHTS)
 
 
 @njit(cache=True)
-def _first_order_step(p, state, command, dt, out) -> None:
+def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
     # twist: exact zero-order hold; heading and encoders: closed form (see FirstOrderPlant)
-    t_u, t_v, t_w = p[_T], p[_T + 1], p[_T + 2]
-    k_u, k_v, k_w = p[_K], p[_K + 1], p[_K + 2]
-    target_u, target_v, target_w = k_u * command[0], k_v * command[1], k_w * command[2]
-    delta_u, delta_v, delta_w = state[3] - target_u, state[4] - target_v, state[5] - target_w
-    out[3] = target_u + delta_u * math.exp(-dt / t_u)
-    out[4] = target_v + delta_v * math.exp(-dt / t_v)
-    out[5] = target_w + delta_w * math.exp(-dt / t_w)
+    t_u, t_v, t_w = p[k, _T], p[k, _T + 1], p[k, _T + 2]
+    k_u, k_v, k_w = p[k, _K], p[k, _K + 1], p[k, _K + 2]
+    target_u, target_v, target_w = k_u * cu, k_v * cv, k_w * cw
+    delta_u, delta_v, delta_w = (
+        state[i, 3] - target_u,
+        state[i, 4] - target_v,
+        state[i, 5] - target_w,
+    )
+    out[i, 3] = target_u + delta_u * math.exp(-dt / t_u)
+    out[i, 4] = target_v + delta_v * math.exp(-dt / t_v)
+    out[i, 5] = target_w + delta_w * math.exp(-dt / t_w)
     # integral of the twist over the step: target dt + delta T (1 - e^{-dt/T})
     int_u = target_u * dt + delta_u * t_u * (-math.expm1(-dt / t_u))
     int_v = target_v * dt + delta_v * t_v * (-math.expm1(-dt / t_v))
     int_w = target_w * dt + delta_w * t_w * (-math.expm1(-dt / t_w))
-    n_panels = max(1, math.ceil(dt / p[PANEL]))
+    n_panels = max(1, math.ceil(dt / p[k, PANEL]))
     sx, sy = _gl_sum(
-        4 * n_panels, n_panels, dt, state[2], target_u, target_v, target_w,
+        4 * n_panels, n_panels, dt, state[i, 2], target_u, target_v, target_w,
         delta_u, delta_v, delta_w, t_u, t_v, t_w,
     )  # fmt: skip
-    out[0] = state[0] + sx
-    out[1] = state[1] + sy
-    out[2] = state[2] + int_w
-    q1, q2, q3 = wheel_speeds(int_u, int_v, int_w, p[WHEEL_DISTANCE])
-    to_motor = p[TO_MOTOR]
-    out[6] = state[6] + q1 * to_motor
-    out[7] = state[7] + q2 * to_motor
-    out[8] = state[8] + q3 * to_motor
+    out[i, 0] = state[i, 0] + sx
+    out[i, 1] = state[i, 1] + sy
+    out[i, 2] = state[i, 2] + int_w
+    q1, q2, q3 = wheel_speeds(int_u, int_v, int_w, p[k, WHEEL_DISTANCE])
+    to_motor = p[k, TO_MOTOR]
+    out[i, 6] = state[i, 6] + q1 * to_motor
+    out[i, 7] = state[i, 7] + q2 * to_motor
+    out[i, 8] = state[i, 8] + q3 * to_motor
 
 
 @njit(cache=True)
@@ -447,54 +454,61 @@ def _pid(e, integral, derivative, previous, kp, c_i, a_d, b_d, limit):
 
 
 @njit(cache=True)
-def _motor_step(p, state, command, voltage_input, dt, out) -> None:
-    n = max(1, math.floor(dt * p[INNER_RATE] + 0.5))  # round half up
+def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
+    n = max(1, math.floor(dt * p[k, INNER_RATE] + 0.5))  # round half up
     h = dt / n
-    ll = p[WHEEL_DISTANCE]
-    v_batt, duty_scale = p[BATTERY_VOLTAGE], p[DUTY_SCALE]
-    coulomb, slip = p[COULOMB] != 0.0, p[SLIP] != 0.0
-    smooth = p[COULOMB_SMOOTHING]
-    pid = p[CONTROLLER] == PID
+    ll = p[k, WHEEL_DISTANCE]
+    v_batt, duty_scale = p[k, BATTERY_VOLTAGE], p[k, DUTY_SCALE]
+    coulomb, slip = p[k, COULOMB] != 0.0, p[k, SLIP] != 0.0
+    smooth = p[k, COULOMB_SMOOTHING]
+    pid = p[k, CONTROLLER] == PID
     # voltages held, or the controller's gains for this period
-    held1 = _clip(command[0] * duty_scale, v_batt)
-    held2 = _clip(command[1] * duty_scale, v_batt)
-    held3 = _clip(command[2] * duty_scale, v_batt)
-    ref_u, ref_v, ref_w = command[0], command[1], command[2]
-    kp_u, kp_v, kp_w = p[_KP], p[_KP + 1], p[_KP + 2]
-    ffref_u, ffref_v, ffref_w = p[_FF] * ref_u, p[_FF + 1] * ref_v, p[_FF + 2] * ref_w
+    held1 = _clip(cu * duty_scale, v_batt)
+    held2 = _clip(cv * duty_scale, v_batt)
+    held3 = _clip(cw * duty_scale, v_batt)
+    ref_u, ref_v, ref_w = cu, cv, cw
+    kp_u, kp_v, kp_w = p[k, _KP], p[k, _KP + 1], p[k, _KP + 2]
+    ffref_u, ffref_v, ffref_w = p[k, _FF] * ref_u, p[k, _FF + 1] * ref_v, p[k, _FF + 2] * ref_w
     qr1, qr2, qr3 = wheel_speeds(ref_u, ref_v, ref_w, ll)
-    pkp1, pkp2, pkp3 = p[_PID_KP], p[_PID_KP + 1], p[_PID_KP + 2]
-    tf = p[PID_FILTER] if p[PID_FILTER] > 0.0 else 4.0 * h
+    pkp1, pkp2, pkp3 = p[k, _PID_KP], p[k, _PID_KP + 1], p[k, _PID_KP + 2]
+    tf = p[k, PID_FILTER] if p[k, PID_FILTER] > 0.0 else 4.0 * h
     # DiscretePID.coefficients at the inner period h
-    ci1, ci2, ci3 = p[_KI] * h / 2.0, p[_KI + 1] * h / 2.0, p[_KI + 2] * h / 2.0  # (5.4)
+    ci1, ci2, ci3 = p[k, _KI] * h / 2.0, p[k, _KI + 1] * h / 2.0, p[k, _KI + 2] * h / 2.0  # (5.4)
     a_d = (2.0 * tf - h) / (2.0 * tf + h)  # filtered (5.5)
-    bd1 = 2.0 * p[_KD] / (2.0 * tf + h)
-    bd2 = 2.0 * p[_KD + 1] / (2.0 * tf + h)
-    bd3 = 2.0 * p[_KD + 2] / (2.0 * tf + h)
-    supply = p[SUPPLY_VOLTAGE]
+    bd1 = 2.0 * p[k, _KD] / (2.0 * tf + h)
+    bd2 = 2.0 * p[k, _KD + 1] / (2.0 * tf + h)
+    bd3 = 2.0 * p[k, _KD + 2] / (2.0 * tf + h)
+    supply = p[k, SUPPLY_VOLTAGE]
     pid_used = pid and not voltage_input
     if pid:
-        i1, i2, i3 = state[15], state[16], state[17]
-        d1, d2, d3 = state[18], state[19], state[20]
-        e1, e2, e3 = state[21], state[22], state[23]
+        i1, i2, i3 = state[i, 15], state[i, 16], state[i, 17]
+        d1, d2, d3 = state[i, 18], state[i, 19], state[i, 20]
+        e1, e2, e3 = state[i, 21], state[i, 22], state[i, 23]
     else:
         i1 = i2 = i3 = d1 = d2 = d3 = e1 = e2 = e3 = 0.0
 
-    x, y, phi, u, v, w = state[0], state[1], state[2], state[3], state[4], state[5]
-    th1, th2, th3 = state[6], state[7], state[8]
-    q1, q2, q3 = state[9], state[10], state[11]
+    x, y, phi, u, v, w = (
+        state[i, 0],
+        state[i, 1],
+        state[i, 2],
+        state[i, 3],
+        state[i, 4],
+        state[i, 5],
+    )
+    th1, th2, th3 = state[i, 6], state[i, 7], state[i, 8]
+    q1, q2, q3 = state[i, 9], state[i, 10], state[i, 11]
     hc, hs = math.cos(phi), math.sin(phi)  # e^{i phi}, advanced by phasors
     volt1 = volt2 = volt3 = 0.0
     if not slip:
         # Per period, voltages held: yaw w' = -a_r w + b_w is solved exactly; translation
         # z' = -(a_t + i c w) z + b_z with z = u + i v (Coriolis: c = m / m_t) is solved
         # exactly for w held at its value in the middle of the period.
-        a_tr, a_rot = p[A_TR], p[A_ROT]
+        a_tr, a_rot = p[k, A_TR], p[k, A_ROT]
         e_tr = math.exp(-a_tr * h)
         e_rot, e_rot_half = math.exp(-a_rot * h), math.exp(-0.5 * a_rot * h)
         mean_rot = -math.expm1(-a_rot * h) / (a_rot * h)  # mean of e^{-a t} over a period
-        b_tr, b_rot, c_cor = p[B_TR], p[B_ROT], p[C_COR]  # acceleration per volt
-        fc_tr, fc_rot = p[FC_TR], p[FC_ROT]
+        b_tr, b_rot, c_cor = p[k, B_TR], p[k, B_ROT], p[k, C_COR]  # acceleration per volt
+        fc_tr, fc_rot = p[k, FC_TR], p[k, FC_ROT]
         sum_u = sum_v = sum_w = 0.0
         for _ in range(n):
             if voltage_input:
@@ -541,21 +555,21 @@ def _motor_step(p, state, command, voltage_input, dt, out) -> None:
             u, v = zi_u + eu, zi_v + ev
             w = w_inf + e_rot * dw
         turned = sum_w * h
-        to_motor = p[TO_MOTOR]
+        to_motor = p[k, TO_MOTOR]
         t1, t2, t3 = wheel_speeds(sum_u * h, sum_v * h, turned, ll)
         th1, th2, th3 = th1 + to_motor * t1, th2 + to_motor * t2, th3 + to_motor * t3
         q1, q2, q3 = wheel_speeds(u, v, w, ll)
     else:
         # Periods with traction-limited wheels: semi-implicit Euler with contact impulses.
-        jw = p[WHEEL_MASS]
-        jw_eff = p[WHEEL_MASS] + h * p[BETA]  # wheel inertia with the implicit damping
-        inv_m, inv_j = p[INV_MASS], p[INV_J_R]
-        diag = p[DIAG_BODY] + 1.0 / jw_eff  # A = T M^-1 T^T + I / jw_eff
-        off = p[OFF_DIAG]
-        limit = p[TRACTION_LIMIT] * h  # impulse bound per wheel and period
-        gamma, fc = p[GAMMA], p[COULOMB_FORCE]
-        half_travel = 0.5 * h * p[GEAR_RATIO] / p[WHEEL_RADIUS]
-        iterations = int(p[CONTACT_ITERATIONS])
+        jw = p[k, WHEEL_MASS]
+        jw_eff = p[k, WHEEL_MASS] + h * p[k, BETA]  # wheel inertia with the implicit damping
+        inv_m, inv_j = p[k, INV_MASS], p[k, INV_J_R]
+        diag = p[k, DIAG_BODY] + 1.0 / jw_eff  # A = T M^-1 T^T + I / jw_eff
+        off = p[k, OFF_DIAG]
+        limit = p[k, TRACTION_LIMIT] * h  # impulse bound per wheel and period
+        gamma, fc = p[k, GAMMA], p[k, COULOMB_FORCE]
+        half_travel = 0.5 * h * p[k, GEAR_RATIO] / p[k, WHEEL_RADIUS]
+        iterations = int(p[k, CONTACT_ITERATIONS])
         turned = 0.0
         for _ in range(n):
             if voltage_input:
@@ -598,15 +612,15 @@ def _motor_step(p, state, command, voltage_input, dt, out) -> None:
             th2 = th2 + half_travel * (q2 + qn2)
             th3 = th3 + half_travel * (q3 + qn3)
             u, v, w, q1, q2, q3 = un, vn, wn, qn1, qn2, qn3
-    out[0], out[1], out[2] = x, y, phi + turned
-    out[3], out[4], out[5] = u, v, w
-    out[6], out[7], out[8] = th1, th2, th3
-    out[9], out[10], out[11] = q1, q2, q3
-    out[12], out[13], out[14] = volt1, volt2, volt3
+    out[i, 0], out[i, 1], out[i, 2] = x, y, phi + turned
+    out[i, 3], out[i, 4], out[i, 5] = u, v, w
+    out[i, 6], out[i, 7], out[i, 8] = th1, th2, th3
+    out[i, 9], out[i, 10], out[i, 11] = q1, q2, q3
+    out[i, 12], out[i, 13], out[i, 14] = volt1, volt2, volt3
     if pid:  # the controller's memory; unchanged under voltage input
-        out[15], out[16], out[17] = i1, i2, i3
-        out[18], out[19], out[20] = d1, d2, d3
-        out[21], out[22], out[23] = e1, e2, e3
+        out[i, 15], out[i, 16], out[i, 17] = i1, i2, i3
+        out[i, 18], out[i, 19], out[i, 20] = d1, d2, d3
+        out[i, 21], out[i, 22], out[i, 23] = e1, e2, e3
 
 
 @njit(cache=True)
@@ -637,5 +651,5 @@ def step_rows(code, vectors, states, commands, voltage_input, dt, out) -> None:
     rows), ``states`` and ``out`` ``(B, S)``, ``commands`` ``(B, 3)``."""
     shared = vectors.shape[0] == 1
     for i in range(states.shape[0]):
-        p = vectors[0] if shared else vectors[i]
-        plant_step(code, p, states[i], commands[i], voltage_input, dt, out[i])
+        plant_step(code, vectors, 0 if shared else i, states, commands[i, 0], commands[i, 1],
+                   commands[i, 2], voltage_input, dt, out, i)  # fmt: skip

@@ -499,6 +499,13 @@ def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
     q1, q2, q3 = state[i, 9], state[i, 10], state[i, 11]
     hc, hs = math.cos(phi), math.sin(phi)  # e^{i phi}, advanced by phasors
     volt1 = volt2 = volt3 = 0.0
+    m1, m2, m3 = q1, q2, q3
+    sum_u = sum_v = sum_w = turned = 0.0
+    # the constants of the two integrators (the other one's stay 0)
+    a_tr = a_rot = e_tr = e_rot = e_rot_half = mean_rot = b_tr = b_rot = c_cor = 0.0
+    fc_tr = fc_rot = jw = jw_eff = inv_m = inv_j = diag = off = limit = gamma = fc = 0.0
+    half_travel = 0.0
+    iterations = 0
     if not slip:
         # Per period, voltages held: yaw w' = -a_r w + b_w is solved exactly; translation
         # z' = -(a_t + i c w) z + b_z with z = u + i v (Coriolis: c = m / m_t) is solved
@@ -509,27 +516,44 @@ def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
         mean_rot = -math.expm1(-a_rot * h) / (a_rot * h)  # mean of e^{-a t} over a period
         b_tr, b_rot, c_cor = p[k, B_TR], p[k, B_ROT], p[k, C_COR]  # acceleration per volt
         fc_tr, fc_rot = p[k, FC_TR], p[k, FC_ROT]
-        sum_u = sum_v = sum_w = 0.0
-        for _ in range(n):
-            if voltage_input:
-                volt1, volt2, volt3 = held1, held2, held3
-            else:
-                if pid_used:
+    else:
+        # Periods with traction-limited wheels: semi-implicit Euler with contact impulses.
+        jw = p[k, WHEEL_MASS]
+        jw_eff = p[k, WHEEL_MASS] + h * p[k, BETA]  # wheel inertia with the implicit damping
+        inv_m, inv_j = p[k, INV_MASS], p[k, INV_J_R]
+        diag = p[k, DIAG_BODY] + 1.0 / jw_eff  # A = T M^-1 T^T + I / jw_eff
+        off = p[k, OFF_DIAG]
+        limit = p[k, TRACTION_LIMIT] * h  # impulse bound per wheel and period
+        gamma, fc = p[k, GAMMA], p[k, COULOMB_FORCE]
+        half_travel = 0.5 * h * p[k, GEAR_RATIO] / p[k, WHEEL_RADIUS]
+        iterations = int(p[k, CONTACT_ITERATIONS])
+    for _ in range(n):
+        if voltage_input:
+            volt1, volt2, volt3 = held1, held2, held3
+        else:
+            # what the controller measures: the wheels' speeds (with slip their own state,
+            # else those of the body twist) and the mode twist they give
+            if slip:
+                m1, m2, m3 = q1, q2, q3
+            if pid_used:
+                if not slip:
                     m1, m2, m3 = wheel_speeds(u, v, w, ll)
-                    raw1, i1, d1 = _pid(qr1 - m1, i1, d1, e1, pkp1, ci1, a_d, bd1, supply)
-                    raw2, i2, d2 = _pid(qr2 - m2, i2, d2, e2, pkp2, ci2, a_d, bd2, supply)
-                    raw3, i3, d3 = _pid(qr3 - m3, i3, d3, e3, pkp3, ci3, a_d, bd3, supply)
-                    e1, e2, e3 = qr1 - m1, qr2 - m2, qr3 - m3
-                else:
-                    raw1, raw2, raw3 = wheel_speeds(
-                        kp_u * (ref_u - u) + ffref_u,
-                        kp_v * (ref_v - v) + ffref_v,
-                        kp_w * (ref_w - w) + ffref_w,
-                        ll,
-                    )
-                volt1 = _clip(raw1 * duty_scale, v_batt)
-                volt2 = _clip(raw2 * duty_scale, v_batt)
-                volt3 = _clip(raw3 * duty_scale, v_batt)
+                raw1, i1, d1 = _pid(qr1 - m1, i1, d1, e1, pkp1, ci1, a_d, bd1, supply)
+                raw2, i2, d2 = _pid(qr2 - m2, i2, d2, e2, pkp2, ci2, a_d, bd2, supply)
+                raw3, i3, d3 = _pid(qr3 - m3, i3, d3, e3, pkp3, ci3, a_d, bd3, supply)
+                e1, e2, e3 = qr1 - m1, qr2 - m2, qr3 - m3
+            else:
+                tu, tv, tw = body_twist(m1, m2, m3, ll) if slip else (u, v, w)
+                raw1, raw2, raw3 = wheel_speeds(
+                    kp_u * (ref_u - tu) + ffref_u,
+                    kp_v * (ref_v - tv) + ffref_v,
+                    kp_w * (ref_w - tw) + ffref_w,
+                    ll,
+                )
+            volt1 = _clip(raw1 * duty_scale, v_batt)
+            volt2 = _clip(raw2 * duty_scale, v_batt)
+            volt3 = _clip(raw3 * duty_scale, v_batt)
+        if not slip:
             fu, fv, fw = _wheel_forces_to_body(volt1, volt2, volt3, ll)
             bu, bv, bw = b_tr * fu, b_tr * fv, b_rot * fw
             if coulomb:
@@ -554,43 +578,7 @@ def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
             eu, ev = _cmul(dec_r, dec_i, du, dv)
             u, v = zi_u + eu, zi_v + ev
             w = w_inf + e_rot * dw
-        turned = sum_w * h
-        to_motor = p[k, TO_MOTOR]
-        t1, t2, t3 = wheel_speeds(sum_u * h, sum_v * h, turned, ll)
-        th1, th2, th3 = th1 + to_motor * t1, th2 + to_motor * t2, th3 + to_motor * t3
-        q1, q2, q3 = wheel_speeds(u, v, w, ll)
-    else:
-        # Periods with traction-limited wheels: semi-implicit Euler with contact impulses.
-        jw = p[k, WHEEL_MASS]
-        jw_eff = p[k, WHEEL_MASS] + h * p[k, BETA]  # wheel inertia with the implicit damping
-        inv_m, inv_j = p[k, INV_MASS], p[k, INV_J_R]
-        diag = p[k, DIAG_BODY] + 1.0 / jw_eff  # A = T M^-1 T^T + I / jw_eff
-        off = p[k, OFF_DIAG]
-        limit = p[k, TRACTION_LIMIT] * h  # impulse bound per wheel and period
-        gamma, fc = p[k, GAMMA], p[k, COULOMB_FORCE]
-        half_travel = 0.5 * h * p[k, GEAR_RATIO] / p[k, WHEEL_RADIUS]
-        iterations = int(p[k, CONTACT_ITERATIONS])
-        turned = 0.0
-        for _ in range(n):
-            if voltage_input:
-                volt1, volt2, volt3 = held1, held2, held3
-            else:
-                if pid_used:
-                    raw1, i1, d1 = _pid(qr1 - q1, i1, d1, e1, pkp1, ci1, a_d, bd1, supply)
-                    raw2, i2, d2 = _pid(qr2 - q2, i2, d2, e2, pkp2, ci2, a_d, bd2, supply)
-                    raw3, i3, d3 = _pid(qr3 - q3, i3, d3, e3, pkp3, ci3, a_d, bd3, supply)
-                    e1, e2, e3 = qr1 - q1, qr2 - q2, qr3 - q3
-                else:
-                    mu_, mv_, mw_ = body_twist(q1, q2, q3, ll)  # mode twist seen by encoders
-                    raw1, raw2, raw3 = wheel_speeds(
-                        kp_u * (ref_u - mu_) + ffref_u,
-                        kp_v * (ref_v - mv_) + ffref_v,
-                        kp_w * (ref_w - mw_) + ffref_w,
-                        ll,
-                    )
-                volt1 = _clip(raw1 * duty_scale, v_batt)
-                volt2 = _clip(raw2 * duty_scale, v_batt)
-                volt3 = _clip(raw3 * duty_scale, v_batt)
+        else:
             dr1, dr2, dr3 = gamma * volt1, gamma * volt2, gamma * volt3
             if coulomb:
                 dr1 = dr1 - fc * math.tanh(q1 / smooth)
@@ -612,6 +600,12 @@ def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
             th2 = th2 + half_travel * (q2 + qn2)
             th3 = th3 + half_travel * (q3 + qn3)
             u, v, w, q1, q2, q3 = un, vn, wn, qn1, qn2, qn3
+    if not slip:
+        turned = sum_w * h
+        to_motor = p[k, TO_MOTOR]
+        t1, t2, t3 = wheel_speeds(sum_u * h, sum_v * h, turned, ll)
+        th1, th2, th3 = th1 + to_motor * t1, th2 + to_motor * t2, th3 + to_motor * t3
+        q1, q2, q3 = wheel_speeds(u, v, w, ll)
     out[i, 0], out[i, 1], out[i, 2] = x, y, phi + turned
     out[i, 3], out[i, 4], out[i, 5] = u, v, w
     out[i, 6], out[i, 7], out[i, 8] = th1, th2, th3

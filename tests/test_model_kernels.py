@@ -74,7 +74,7 @@ def test_plant_step_equals_plant_api_row(name, options, voltage, dt):
     vectors = np.broadcast_to(kernels.plant_vector(plant), (4, kernels.PLANT_VECTOR_SIZE))
     code = kernels.plant_code(plant)
     inputs = 30.0 * command if voltage else command
-    vectors = np.ascontiguousarray(vectors)
+    vectors = np.array(vectors)  # the kernel fills its step constants into it
     for j in range(4):
         out = np.full((4, plant.state_size), np.nan)
         u, v, w = inputs[j]
@@ -130,9 +130,7 @@ from tests.test_model_kernels import CASES, _batch
 out = []
 for name, options, voltage in CASES:
     plant, state, command = _batch(name, options, n=2)
-    vectors = np.ascontiguousarray(
-        np.broadcast_to(kernels.plant_vector(plant), (2, kernels.PLANT_VECTOR_SIZE))
-    )
+    vectors = np.array(np.broadcast_to(kernels.plant_vector(plant), (2, kernels.PLANT_VECTOR_SIZE)))
     code = kernels.plant_code(plant)
     inputs = 30.0 * command if voltage else command
     for j in range(2):

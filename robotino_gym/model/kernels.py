@@ -126,13 +126,24 @@ PID_KP = slice(42, 45)
 PID_KI = slice(45, 48)
 PID_KD = slice(48, 51)
 PID_FILTER = 51  # derivative filter time constant [s]; 0: four inner periods
+# first order, filled by the step itself on its first call with a new dt (one panel only): the
+# step's constants, computed as the step computes them, so using them changes no bit
+STEP_DT = 52  # the dt the entries below hold [s]; 0: none yet
+DECAY = slice(53, 56)  # exp(-dt / T) per body axis
+GROWTH = slice(56, 59)  # -expm1(-dt / T) per body axis
+NODE_TIME = slice(59, 63)  # the four Gauss-Legendre nodes in [0, dt] [s]
+NODE_WEIGHT = slice(63, 67)  # their weights [s]
+NODE_DECAY = slice(67, 79)  # exp(-t_j / T) per node j and body axis, node-major
 #: Length of every plant vector.
-PLANT_VECTOR_SIZE = 52
+PLANT_VECTOR_SIZE = 79
 
 #: Controller codes of the motor plant (entry :data:`CONTROLLER`).
 FIRMWARE, PID = 0, 1
 # first entries of the three-vectors, for the compiled code
 _T, _K = TIME_CONSTANT.start, GAIN.start
+_DECAY, _GROWTH, _NT, _NW, _ND = (
+    DECAY.start, GROWTH.start, NODE_TIME.start, NODE_WEIGHT.start, NODE_DECAY.start
+)  # fmt: skip
 _KP, _FF = FIRMWARE_KP.start, FIRMWARE_FF.start
 _PID_KP, _KI, _KD = PID_KP.start, PID_KI.start, PID_KD.start
 
@@ -230,7 +241,8 @@ def plant_step(code, p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None
     """One robot's plant step: row ``i`` of ``out`` ``(N, >= state_size)`` is row ``i`` of
     ``state`` ``(N, state_size)`` advanced by ``dt > 0``.
 
-    ``code`` is :func:`plant_code`, row ``k`` of ``p`` the robot's :func:`plant_vector`;
+    ``code`` is :func:`plant_code`, row ``k`` of ``p`` the robot's :func:`plant_vector` (writable:
+    the first-order step keeps its dt-dependent constants there, :data:`STEP_DT` ...);
     ``(cu, cv, cw)`` is the body-twist set-point or, with ``voltage_input`` (motor plant only),
     the wheel voltages of the nominal supply (:meth:`MotorPlant.step_voltage`). ``state`` and
     ``out`` are distinct arrays. No checks: see :mod:`robotino_gym.model.plants` for the models.
@@ -274,18 +286,38 @@ def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
         state[i, 4] - target_v,
         state[i, 5] - target_w,
     )
-    out[i, 3] = target_u + delta_u * math.exp(-dt / t_u)
-    out[i, 4] = target_v + delta_v * math.exp(-dt / t_v)
-    out[i, 5] = target_w + delta_w * math.exp(-dt / t_w)
-    # integral of the twist over the step: target dt + delta T (1 - e^{-dt/T})
-    int_u = target_u * dt + delta_u * t_u * (-math.expm1(-dt / t_u))
-    int_v = target_v * dt + delta_v * t_v * (-math.expm1(-dt / t_v))
-    int_w = target_w * dt + delta_w * t_w * (-math.expm1(-dt / t_w))
     n_panels = max(1, math.ceil(dt / p[k, PANEL]))
-    sx, sy = _gl_sum(
-        4 * n_panels, n_panels, dt, state[i, 2], target_u, target_v, target_w,
-        delta_u, delta_v, delta_w, t_u, t_v, t_w,
-    )  # fmt: skip
+    phi = state[i, 2]
+    if n_panels == 1:  # the step's constants, computed once per robot and dt
+        if p[k, STEP_DT] != dt:
+            _first_order_constants(p, k, dt)
+        out[i, 3] = target_u + delta_u * p[k, _DECAY]
+        out[i, 4] = target_v + delta_v * p[k, _DECAY + 1]
+        out[i, 5] = target_w + delta_w * p[k, _DECAY + 2]
+        int_u = target_u * dt + delta_u * t_u * p[k, _GROWTH]
+        int_v = target_v * dt + delta_v * t_v * p[k, _GROWTH + 1]
+        int_w = target_w * dt + delta_w * t_w * p[k, _GROWTH + 2]
+        sx = sy = 0.0
+        for j in range(4):
+            t, weight, nd = p[k, _NT + j], p[k, _NW + j], _ND + 3 * j
+            u = target_u + delta_u * p[k, nd]
+            v = target_v + delta_v * p[k, nd + 1]
+            heading = phi + target_w * t + delta_w * t_w * (1.0 - p[k, nd + 2])
+            c, s = math.cos(heading), math.sin(heading)
+            sx += weight * (c * u - s * v)
+            sy += weight * (s * u + c * v)
+    else:
+        out[i, 3] = target_u + delta_u * math.exp(-dt / t_u)
+        out[i, 4] = target_v + delta_v * math.exp(-dt / t_v)
+        out[i, 5] = target_w + delta_w * math.exp(-dt / t_w)
+        # integral of the twist over the step: target dt + delta T (1 - e^{-dt/T})
+        int_u = target_u * dt + delta_u * t_u * (-math.expm1(-dt / t_u))
+        int_v = target_v * dt + delta_v * t_v * (-math.expm1(-dt / t_v))
+        int_w = target_w * dt + delta_w * t_w * (-math.expm1(-dt / t_w))
+        sx, sy = _gl_sum(
+            4 * n_panels, n_panels, dt, phi, target_u, target_v, target_w,
+            delta_u, delta_v, delta_w, t_u, t_v, t_w,
+        )  # fmt: skip
     out[i, 0] = state[i, 0] + sx
     out[i, 1] = state[i, 1] + sy
     out[i, 2] = state[i, 2] + int_w
@@ -297,8 +329,24 @@ def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
 
 
 @njit(cache=True)
-def _gl_term(k, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
-    """Node ``k`` of the composite rule: weight times the world velocity ``(x', y')``."""
+def _first_order_constants(p, k, dt) -> None:
+    """Fill row ``k``'s step constants (:data:`STEP_DT` ... :data:`NODE_DECAY`) for a one-panel
+    step of ``dt``, with the operations of the general step (:func:`_gl_term`)."""
+    for a in range(3):
+        tc = p[k, _T + a]
+        p[k, _DECAY + a] = math.exp(-dt / tc)
+        p[k, _GROWTH + a] = -math.expm1(-dt / tc)
+    for j in range(4):
+        t, weight = _gl_node(j, 1, dt)
+        p[k, _NT + j], p[k, _NW + j] = t, weight
+        for a in range(3):
+            p[k, _ND + 3 * j + a] = math.exp(-t / p[k, _T + a])
+    p[k, STEP_DT] = dt
+
+
+@njit(cache=True)
+def _gl_node(k, n_panels, dt):
+    """Time and weight of node ``k`` of the composite rule over ``[0, dt]``."""
     panel, i = k // 4, k % 4
     step = dt / n_panels  # the panel edges of numpy.linspace(0, dt, n_panels + 1)
     start = panel * step + 0.0
@@ -306,8 +354,13 @@ def _gl_term(k, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
     half = 0.5 * (end - start)
     node = _N0 if i == 0 else _N1 if i == 1 else _N2 if i == 2 else _N3
     weight = _W0 if i == 0 else _W1 if i == 1 else _W2 if i == 2 else _W3
-    t = start + half + half * node
-    weight = half * weight
+    return start + half + half * node, half * weight
+
+
+@njit(cache=True)
+def _gl_term(k, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
+    """Node ``k`` of the composite rule: weight times the world velocity ``(x', y')``."""
+    t, weight = _gl_node(k, n_panels, dt)
     u = tu + du * math.exp(-t / cu)
     v = tv + dv * math.exp(-t / cv)
     decay_w = math.exp(-t / cw)

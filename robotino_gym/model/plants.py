@@ -186,7 +186,7 @@ class _PlantBase:
         out = np.empty(s.shape)
         kernels.step_rows(
             kernels.plant_code(self),
-            np.ascontiguousarray(vectors.reshape(-1, kernels.PLANT_VECTOR_SIZE)),
+            np.array(vectors.reshape(-1, kernels.PLANT_VECTOR_SIZE)),  # writable: see plant_step
             np.ascontiguousarray(s.reshape(-1, size)),
             np.ascontiguousarray(cmd.reshape(-1, 3)),
             voltage_input,

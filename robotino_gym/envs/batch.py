@@ -469,22 +469,32 @@ class BatchCore:
         frames = self.frames if mask is None else self.frames[np.flatnonzero(mask)]
         return frames.reshape(-1, self.obs_dim).copy()
 
-    def episode_metrics(self) -> dict[str, NDArray[np.float64]]:
-        """Metrics of every robot's episode so far (:data:`robotino_gym.metrics.METRIC_UNITS`)."""
-        pose = self.state[:, POSE]
-        goal = self.tables.goal[self.rows]
-        arrival = self.arrival_time
+    def episode_metrics(self, mask: NDArray[np.bool_] | None = None) -> dict[str, NDArray]:
+        """Metrics of every robot's episode so far (:data:`robotino_gym.metrics.METRIC_UNITS`),
+        each ``(N,)``; with ``mask`` only those robots' are computed (the others are 0)."""
+        idx = slice(None) if mask is None else np.flatnonzero(mask)
+        rows = self.rows[idx]
+        pose = self.state[idx, :2]
+        goal = self.tables.goal[rows]
+        arrival = self.arrival_time[idx]
         success = ~np.isnan(arrival)
-        time = np.where(success, arrival, self.time)
-        return summary(
-            self.steps,
-            self.robot[:, R_SUMS : R_SUMS + N_SUMS],
+        time = np.where(success, arrival, self.ints[idx, I_STEPS] * self.config.dt)
+        metrics = summary(
+            self.ints[idx, I_STEPS],
+            self.robot[idx, R_SUMS : R_SUMS + N_SUMS],
             np.hypot(pose[:, 0] - goal[:, 0], pose[:, 1] - goal[:, 1]),
             time,
-            self.tables.duration[self.rows],
+            self.tables.duration[rows],
             success,
-            self.collision,
+            self.ints[idx, I_COLLISION] != 0,
         )
+        if mask is None:
+            return metrics
+        full = {}
+        for key, value in metrics.items():
+            full[key] = np.zeros(self.n)
+            full[key][idx] = value
+        return full
 
     def info(self, i: int) -> dict[str, Any]:
         """The ``info`` dict of robot ``i`` (single-env style).

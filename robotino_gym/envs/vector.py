@@ -171,7 +171,7 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
             mask=done,
             obs=obs.copy(),
             success=~np.isnan(self.core.arrival_time),
-            metrics=self.core.episode_metrics(),
+            metrics=self.core.episode_metrics(done),
         )
         self.core.reset(done)
         obs = obs.copy()

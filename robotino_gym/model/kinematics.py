@@ -11,8 +11,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from robotino_gym.model import kernels
 from robotino_gym.model.params import RobotinoParams
 
 #: Wheel drive directions Theta_j from the body x axis [deg], (2.12)-(2.14).
@@ -171,10 +173,19 @@ def integrate_pose(pose: ArrayLike, twist: ArrayLike, dt: ArrayLike) -> NDArray[
     pose = check_vec3("pose", pose)
     xi = check_vec3("twist", twist)
     dt = np.asarray(dt, dtype=float)
-    dphi = xi[..., 2] * dt
-    half = 0.5 * dphi
-    heading = pose[..., 2] + half
-    chord = dt * np.sinc(half / np.pi)  # np.sinc(x) = sin(pi x) / (pi x)
-    c, s = np.cos(heading) * chord, np.sin(heading) * chord
-    u, v = xi[..., 0], xi[..., 1]
-    return _stack([pose[..., 0] + c * u - s * v, pose[..., 1] + s * u + c * v, pose[..., 2] + dphi])
+    shape = np.broadcast_shapes(pose.shape[:-1], xi.shape[:-1], dt.shape)
+    rows = [
+        np.ascontiguousarray(np.broadcast_to(a, (*shape, 3)).reshape(-1, 3)) for a in (pose, xi)
+    ]
+    steps = np.ascontiguousarray(np.broadcast_to(dt, shape).reshape(-1))
+    out = np.empty((steps.shape[0], 3))
+    _integrate_rows(rows[0], rows[1], steps, out)  # one robot at a time: the kernels' arc
+    return out.reshape(*shape, 3)
+
+
+@njit(cache=True)
+def _integrate_rows(pose, twist, dt, out):
+    for n in range(pose.shape[0]):
+        out[n, 0], out[n, 1], out[n, 2] = kernels.arc(
+            pose[n, 0], pose[n, 1], pose[n, 2], twist[n, 0], twist[n, 1], twist[n, 2], dt[n]
+        )

@@ -50,13 +50,7 @@ def odometry_displacement(
     per-wheel calibration error, the true effective wheel radius over the one the odometry
     assumes, which scales the increments it sees (``None``: calibrated).
     """
-    p = RobotinoParams() if params is None else params
-    increments = np.asarray(counts_now, dtype=float) - np.asarray(counts_prev, dtype=float)
-    if scale is not None:
-        increments = increments * np.asarray(scale, dtype=float)
-    per_count = 2.0 * math.pi / p.encoder_resolution * p.wheel_radius / p.gear_ratio
-    travel = increments * np.asarray(per_count, dtype=float)[..., None]
-    return kinematics.body_twist(travel, p)
+    return dead_reckoning(np.zeros(3), counts_prev, counts_now, params, scale)[1]
 
 
 def dead_reckoning(
@@ -72,8 +66,47 @@ def dead_reckoning(
     driven along the arc of constant twist over the interval (the midpoint-heading rule with
     its chord-length correction ``sinc(dphi / 2)``). Returns ``(pose, displacement)``.
     """
-    displacement = odometry_displacement(counts_prev, counts_now, params, scale)
-    return kinematics.integrate_pose(pose_est, displacement, 1.0), displacement
+    p = RobotinoParams() if params is None else params
+    increments = np.asarray(counts_now, dtype=float) - np.asarray(counts_prev, dtype=float)
+    if scale is not None:
+        increments = increments * np.asarray(scale, dtype=float)
+    per_count = np.asarray(2.0 * math.pi / p.encoder_resolution * p.wheel_radius / p.gear_ratio)
+    pose = np.asarray(pose_est, dtype=float)
+    ll = np.asarray(p.wheel_distance, dtype=float)
+    shape = np.broadcast_shapes(pose.shape[:-1], increments.shape[:-1], per_count.shape, ll.shape)
+
+    def rows(a: NDArray, width: int | None = None) -> NDArray[np.float64]:
+        full = np.broadcast_to(a, shape if width is None else (*shape, width))
+        return np.ascontiguousarray(full.reshape(-1) if width is None else full.reshape(-1, width))
+
+    out = np.empty((2, int(np.prod(shape, dtype=np.int64)), 3))
+    _dead_reckoning_rows(
+        rows(pose, 3), rows(increments, 3), rows(per_count.astype(float)), rows(ll), out
+    )
+    return out[0].reshape(*shape, 3), out[1].reshape(*shape, 3)
+
+
+@njit(cache=True)
+def _dead_reckoning_rows(pose, increments, per_count, wheel_distance, out):
+    for n in range(pose.shape[0]):
+        x, y, phi, u, v, w = odometry_update(
+            pose[n, 0], pose[n, 1], pose[n, 2], increments[n, 0], increments[n, 1],
+            increments[n, 2], per_count[n], wheel_distance[n],
+        )  # fmt: skip
+        out[0, n, 0], out[0, n, 1], out[0, n, 2] = x, y, phi
+        out[1, n, 0], out[1, n, 1], out[1, n, 2] = u, v, w
+
+
+@njit(cache=True)
+def odometry_update(x, y, phi, inc_1, inc_2, inc_3, per_count, wheel_distance):
+    """One robot's dead reckoning from its (calibration-scaled) count increments: the wheel
+    travel ``increments * per_count`` [m] through ``T^-1`` into the body displacement, driven
+    along its arc from ``(x, y, phi)``. Returns the new pose and the displacement."""
+    u, v, w = kernels.body_twist(
+        inc_1 * per_count, inc_2 * per_count, inc_3 * per_count, wheel_distance
+    )
+    x, y, phi = kernels.arc(x, y, phi, u, v, w, 1.0)
+    return x, y, phi, u, v, w
 
 
 @njit(cache=True)
@@ -87,12 +120,11 @@ def dead_reckoning_step(
     [m]), through ``T^-1`` into the body displacement, driven along its arc from the estimate
     ``(x, y, phi)``. Returns the new estimate and the displacement ``(dx, dy, dphi)``."""
     per_rad = resolution / (2.0 * math.pi)
-    q1 = _travel(prev_1, now_1, per_rad, exact) * scale_1 * per_count
-    q2 = _travel(prev_2, now_2, per_rad, exact) * scale_2 * per_count
-    q3 = _travel(prev_3, now_3, per_rad, exact) * scale_3 * per_count
-    u, v, w = kernels.body_twist(q1, q2, q3, wheel_distance)
-    x, y, phi = kernels.arc(x, y, phi, u, v, w, 1.0)
-    return x, y, phi, u, v, w
+    return odometry_update(
+        x, y, phi, _travel(prev_1, now_1, per_rad, exact) * scale_1,
+        _travel(prev_2, now_2, per_rad, exact) * scale_2,
+        _travel(prev_3, now_3, per_rad, exact) * scale_3, per_count, wheel_distance,
+    )  # fmt: skip
 
 
 @njit(cache=True)

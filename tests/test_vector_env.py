@@ -155,3 +155,37 @@ def test_sb3_adapter_env_method_and_get_attr_reach_each_sub_env():
     assert venv.get_attr("config") == [venv.env.config] * n  # shared settings read through
     with pytest.raises(AttributeError, match="acts on every robot"):
         venv.env_method("reset")
+
+
+@pytest.mark.parametrize("plant", ["first_order", "motor"])
+def test_parallel_batch_equals_each_robot_stepped_alone(plant):
+    """From ``kernels.PARALLEL_MIN`` robots on the batch is stepped on the thread pool; each
+    robot's numbers equal those of the same robot stepped alone, bit for bit."""
+    from robotino_gym.envs import kernels
+
+    n = kernels.PARALLEL_MIN
+    envs = SplineTrackingVectorEnv(
+        num_envs=n, tasks="examples", plant=plant, disturbances="realistic", action="residual"
+    )
+    envs.reset(seed=0)
+    core = envs.core
+    per_robot = ("plant_params", "state", "robot", "ints", "pending", "prev_action", "fix_noise",
+                 "frames", "terms", "_scratch", "_out")  # fmt: skip
+    alone = {name: getattr(core, name).copy() for name in per_robot}
+    t = core.tables
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        actions = rng.uniform(-1.0, 1.0, (n, 3))
+        core.step(actions)
+        for i in range(n):
+            rows = {name: value[i : i + 1] for name, value in alone.items()}
+            kernels.step_batch(
+                core.icfg, core.cfg, core.weight_vector, rows["plant_params"], rows["state"],
+                rows["robot"], rows["ints"], rows["pending"], rows["prev_action"],
+                rows["fix_noise"], t.ref, t.coef, t.meta, t.counts, t.boxes, actions[i : i + 1],
+                rows["frames"], rows["terms"], rows["_scratch"], rows["_out"],
+            )  # fmt: skip
+        if core.done.any():
+            break
+    for name in per_robot:
+        np.testing.assert_array_equal(alone[name], getattr(core, name), err_msg=name)

@@ -607,14 +607,28 @@ def step_robot(
 
 
 # --------------------------------------------------------------------------- the batch
+#: Batches smaller than this step their robots on the calling thread: waking the thread pool
+#: costs more than it saves there (and far more when another process holds a core).
+PARALLEL_MIN = 256
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def step_batch(
     icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
     ref, coef, meta, counts, boxes, actions, frames, terms, scratch, out,
 ):  # fmt: skip
-    """Advance every robot by one control period (:func:`step_robot`, in parallel); ``out``
-    ``(N, 3)``: reward, terminated and truncated (0 or 1) of each robot."""
-    for i in prange(state.shape[0]):
+    """Advance every robot by one control period (:func:`step_robot`; in parallel from
+    :data:`PARALLEL_MIN` robots on); ``out`` ``(N, 3)``: reward, terminated and truncated (0 or
+    1) of each robot."""
+    n = state.shape[0]
+    if n < PARALLEL_MIN:
+        for i in range(n):
+            out[i, 0], out[i, 1], out[i, 2] = step_robot(
+                i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action,
+                fix_noise, ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
+            )  # fmt: skip
+        return
+    for i in prange(n):
         r, te, tr = step_robot(
             i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
             ref, coef, meta, counts, boxes, actions, frames, terms, scratch,

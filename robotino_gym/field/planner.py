@@ -23,9 +23,9 @@ is first graded (segments longer than ``CHORD_RATIO`` times a neighbour are halv
 spline is sampled and checked against the obstacles with ``robot_radius + spline_margin *
 clearance`` and for reversing tangents (the test :class:`robotino_gym.trajectory.SplinePath`
 applies); faulty pieces and their neighbours are split at their midpoints, a bounded number of
-times. Every added waypoint lies on the collision-free polyline. The check evaluates
-``scipy.interpolate.CubicSpline`` over the index directly: the same curve as ``SplinePath``,
-without building its arc-length table.
+times. Every added waypoint lies on the collision-free polyline. The check evaluates the spline
+over the index directly (:func:`robotino_gym.trajectory.spline.natural_index_spline`, the very
+spline ``SplinePath`` then builds on, without its arc-length table).
 """
 
 from __future__ import annotations
@@ -38,11 +38,11 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
-from scipy.interpolate import CubicSpline
 from scipy.sparse.csgraph import shortest_path
 
 from robotino_gym.field.geometry import Boxes, Obstacle, segment_box_gap
 from robotino_gym.field.llsf import ROBOT_RADIUS, Field, LLSFField, Location
+from robotino_gym.trajectory.spline import natural_index_spline
 
 __all__ = ["ARC_SIDES", "PlannedPath", "Task", "plan", "random_task", "spline_points"]
 
@@ -285,7 +285,7 @@ def spline_samples(
     k, piece = _index_samples(np.linalg.norm(np.diff(wp, axis=0), axis=-1), spacing)
     if len(wp) == 2:
         return piece, wp[0] + k[:, None] * (wp[1] - wp[0])
-    return piece, CubicSpline(np.arange(len(wp)), wp, bc_type="natural")(k)
+    return piece, natural_index_spline(wp)(k)
 
 
 def _grade(wp: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -320,7 +320,7 @@ def _spline_faults(
         samples = wp[0] + k[:, None] * (wp[1] - wp[0])
         reversed_ = np.zeros(0, dtype=np.intp)
     else:
-        spline = CubicSpline(np.arange(n + 1), wp, bc_type="natural")
+        spline = natural_index_spline(wp)
         samples = spline(k)
         k_tab = np.linspace(0.0, n, 16 * n + 1)
         tangent = spline(k_tab, 1)

@@ -23,6 +23,7 @@ is the goal, one before the start is the start. NaN or inf arc lengths raise Val
 
 from __future__ import annotations
 
+import functools
 from typing import Literal
 
 import numpy as np
@@ -113,6 +114,21 @@ def _validate_waypoints(waypoints: ArrayLike) -> NDArray:
     return wp
 
 
+def natural_index_spline(waypoints: NDArray[np.float64]) -> CubicSpline:
+    """The natural cubic spline through ``waypoints`` ``(n + 1, 2)`` over the index ``k = 0 ...
+    n`` (3.23)-(3.26), shared by the planner's checks and :class:`SplinePath`: a task's final
+    waypoints are checked, then fitted, so the last few splines are kept (the same object for
+    the same waypoints)."""
+    wp = np.ascontiguousarray(waypoints, dtype=float)
+    return _index_spline(wp.tobytes(), wp.shape)
+
+
+@functools.lru_cache(maxsize=8)
+def _index_spline(data: bytes, shape: tuple[int, ...]) -> CubicSpline:
+    wp = np.frombuffer(data, dtype=float).reshape(shape)
+    return CubicSpline(np.arange(shape[0] * 1.0), wp, axis=0, bc_type="natural")
+
+
 class SplinePath:
     """Natural cubic spline path through waypoints, evaluated by arc length.
 
@@ -156,7 +172,7 @@ class SplinePath:
         self._intermediate = int(intermediate_points)
 
         # (3.23)-(3.26): x(k) and y(k), natural end conditions S'' = 0 (3.21, SPEC erratum 3.20)
-        index_spline = CubicSpline(np.arange(n + 1.0), wp, axis=0, bc_type="natural")
+        index_spline = natural_index_spline(wp)
         self._r_k = index_spline
         self._jet_k = _jet(index_spline)
 

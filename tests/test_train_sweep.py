@@ -467,3 +467,21 @@ def test_two_workers_complete_a_grid_on_postgresql(
     )
     assert report.returncode == 0, report.stderr
     _check_grid_sweep(run_dir, postgres_url, "grid", run_dir)
+
+
+@pytest.mark.parametrize(("values", "informative"), [([1.0, 2.0], True), ([1.0, 1.0], False)])
+def test_importances_say_when_they_carry_no_information(values, informative):
+    """With few completed trials Optuna's evaluator can give every parameter the same
+    importance (and warn); the report says so instead of failing or drawing equal bars."""
+    from optuna.distributions import FloatDistribution
+
+    study = optuna.create_study(direction="maximize")
+    space = {"x": FloatDistribution(0.0, 1.0), "y": FloatDistribution(0.0, 10.0)}
+    for i, value in enumerate(values):
+        params = {"x": 0.1 * (i + 1), "y": 1.0 * i}
+        study.add_trial(optuna.trial.create_trial(params=params, distributions=space, value=value))
+    importances, note = sw._importances(study, ["x", "y"])
+    assert set(importances) == {"x", "y"}
+    assert (note == "") == informative
+    if not informative:
+        assert "2 completed trials" in note

@@ -852,6 +852,8 @@ def markdown(summary: Mapping[str, Any]) -> str:
             lines += ["|---|---|"]
             lines += [f"| {k} | {v:.3f} |" for k, v in summary["importances"].items()]
             lines.append("")
+            if summary["importances_note"]:
+                lines += [summary["importances_note"], ""]
         elif summary["importances_note"]:
             lines += ["## Parameter importances", "", summary["importances_note"], ""]
     lines += ["## Trials", "", *table(trials), ""]
@@ -872,6 +874,26 @@ def _save_axes(axes: Any, path: Path) -> None:
     plt.close(figure)
 
 
+def _importances(study: Any, params: list[str]) -> tuple[dict[str, float], str]:
+    """Optuna's parameter importances, and a note when they carry no information: with few
+    completed trials its evaluator (PED-ANOVA) can find its target and region quantiles
+    selecting the same trials, and then gives every parameter the same importance."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        importances = _optuna().importance.get_param_importances(study, params=params)
+    same = [w for w in caught if "select the same set of trials" in str(w.message)]
+    for w in caught:
+        if w not in same:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if not same:
+        return importances, ""
+    complete = sum(t.state.name == "COMPLETE" for t in study.get_trials(deepcopy=False))
+    return importances, (
+        f"Importances are all equal, so uninformative: with {complete} completed trials the "
+        "evaluator's target and region quantiles select the same trials."
+    )
+
+
 def write_report(args: Args, sweep: Sweep, out: Path) -> dict[str, Any]:
     optuna = _optuna()
     storage = _storage(args, sweep)
@@ -885,7 +907,8 @@ def write_report(args: Args, sweep: Sweep, out: Path) -> dict[str, Any]:
     for t in trials:
         states[t["state"]] = states.get(t["state"], 0) + 1
     complete = [t for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"]
-    importances, note = {}, ""
+    importances: dict[str, float] = {}
+    note = ""
     varying = [
         k
         for k in (complete[0].params if complete else {})
@@ -895,7 +918,7 @@ def write_report(args: Args, sweep: Sweep, out: Path) -> dict[str, Any]:
     if mode == "grid":
         pass  # a grid's trials are the comparison itself (train.compare weighs them)
     elif len(complete) >= 2 and varying:
-        importances = optuna.importance.get_param_importances(study, params=varying)
+        importances, note = _importances(study, varying)
     else:
         note = (
             f"Importances need at least 2 completed trials that differ in a parameter "
@@ -923,7 +946,7 @@ def write_report(args: Args, sweep: Sweep, out: Path) -> dict[str, Any]:
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             _save_axes(vis.plot_optimization_history(study), out / "history.png")
             pictures.append("history.png")
-            if importances:
+            if importances and not note:  # a picture of equal bars says nothing
                 plot = vis.plot_param_importances(study, params=list(importances))
                 _save_axes(plot, out / "importances.png")
                 pictures.append("importances.png")

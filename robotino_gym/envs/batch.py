@@ -20,6 +20,7 @@ latency), selected per robot in the step.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -38,15 +39,12 @@ from robotino_gym.envs.kernels import (
     R_DEV,
     R_EST,
     R_ODO_SCALE,
-    R_PROGRESS,
     R_REF,
-    R_S_EST,
     R_S_TRUE,
     R_SUMS,
     R_TAU,
     R_TIME_LIMIT,
     R_TWIST,
-    R_VEL,
     R_WHEEL,
 )
 from robotino_gym.envs.tables import EpisodeTables
@@ -158,8 +156,6 @@ class BatchCore:
             "localisation": int(loc is not None),
             "latency": d.latency_steps,
             "preview_points": cfg.preview_points,
-            "history": cfg.history,
-            "n_boxes": self.tables.n_boxes,
         }
         window = max(PROJECTION_WINDOW, 3.0 * self.scales.speed * cfg.dt)
         values = {
@@ -248,24 +244,12 @@ class BatchCore:
         return self.robot[:, R_TAU]
 
     @property
-    def s_true(self) -> NDArray[np.float64]:
-        return self.robot[:, R_S_TRUE]
-
-    @property
-    def s_est(self) -> NDArray[np.float64]:
-        return self.robot[:, R_S_EST]
-
-    @property
     def path_deviation(self) -> NDArray[np.float64]:
         return self.robot[:, R_DEV]
 
     @property
     def est_pose(self) -> NDArray[np.float64]:
         return self.robot[:, R_EST : R_EST + 3]
-
-    @property
-    def wheel_prev(self) -> NDArray[np.float64]:
-        return self.robot[:, R_WHEEL : R_WHEEL + 3]
 
     @property
     def odo_scale(self) -> NDArray[np.float64]:
@@ -280,26 +264,9 @@ class BatchCore:
         return self.robot[:, R_REF : R_REF + 3]
 
     @property
-    def ref_velocity(self) -> NDArray[np.float64]:
-        return self.robot[:, R_VEL : R_VEL + 3]
-
-    @property
-    def progress(self) -> NDArray[np.float64]:
-        return self.robot[:, R_PROGRESS]
-
-    @property
     def arrival_time(self) -> NDArray[np.float64]:
         """Time of each robot's arrival [s], NaN before."""
         return self.robot[:, R_ARRIVAL]
-
-    @property
-    def time_limit(self) -> NDArray[np.float64]:
-        return self.robot[:, R_TIME_LIMIT]
-
-    @property
-    def reward_terms(self) -> dict[str, NDArray[np.float64]]:
-        """The last step's unweighted reward terms of every robot, by name."""
-        return {name: self.terms[:, k].copy() for k, name in enumerate(self.term_names)}
 
     @property
     def time(self) -> NDArray[np.floating]:
@@ -427,37 +394,31 @@ class BatchCore:
         """
         if self.ints[:, I_DONE].any():
             raise RuntimeError("step() on a finished episode; reset it first")
-        t = self.tables
         if self.n == 1:
-            out = self._out
-            out[0] = kernels.step_one(
-                self.icfg, self.cfg, self.weight_vector, self.plant_params, self.state,
-                self.robot, self.ints, self.pending, self.prev_action, self.fix_noise, t.ref,
-                t.coef, t.meta, t.counts, t.boxes, actions, self.frames, self.terms,
-                self._scratch,
-            )  # fmt: skip
+            self._out[0] = kernels.step_one(*self._kernel_arrays(actions))
         else:
-            kernels.step_batch(
-                self.icfg, self.cfg, self.weight_vector, self.plant_params, self.state,
-                self.robot, self.ints, self.pending, self.prev_action, self.fix_noise, t.ref,
-                t.coef, t.meta, t.counts, t.boxes, actions, self.frames, self.terms,
-                self._scratch, self._out,
-            )  # fmt: skip
+            step_batch: Callable[..., None] = kernels.step_batch  # a compiled dispatcher
+            step_batch(*self._kernel_arrays(actions), self._out)
         obs = self.frames.reshape(self.n, self.obs_dim).copy()
         out = self._out
         return obs, out[:, 0].copy(), out[:, 1] != 0, out[:, 2] != 0
+
+    def _kernel_arrays(self, actions: NDArray) -> tuple[NDArray, ...]:
+        """The arguments of the step kernels, in their order (the arrays are read anew: the
+        tables and the localisation noise grow by replacement)."""
+        t = self.tables
+        return (
+            self.icfg, self.cfg, self.weight_vector, self.plant_params, self.state, self.robot,
+            self.ints, self.pending, self.prev_action, self.fix_noise, t.ref, t.coef, t.meta,
+            t.counts, t.boxes, actions, self.frames, self.terms, self._scratch,
+        )  # fmt: skip
 
     def step_single(self, action: NDArray) -> tuple[NDArray[np.float32], float, bool, bool]:
         """:meth:`step` of a batch of one, ``action`` ``(1, n)``: ``(obs, reward, terminated,
         truncated)`` with the observation ``(obs_dim,)`` and plain Python scalars."""
         if self.ints[0, I_DONE]:
             raise RuntimeError("step() on a finished episode; reset it first")
-        t = self.tables
-        reward, terminated, truncated = kernels.step_one(
-            self.icfg, self.cfg, self.weight_vector, self.plant_params, self.state, self.robot,
-            self.ints, self.pending, self.prev_action, self.fix_noise, t.ref, t.coef, t.meta,
-            t.counts, t.boxes, action, self.frames, self.terms, self._scratch,
-        )  # fmt: skip
+        reward, terminated, truncated = kernels.step_one(*self._kernel_arrays(action))
         return self.frames[0].reshape(self.obs_dim).copy(), reward, terminated, truncated
 
     # ------------------------------------------------------------------ observation, reports

@@ -1,8 +1,9 @@
 """Observation, action scaling and reward of the Robotino environments, as pure functions.
 
 The environments compute all of this per robot in their compiled step
-(:mod:`robotino_gym.envs.kernels`); the reward functions here are those kernels over arrays with
-any leading batch shape, for analysis and tests, and the observation's layout is named here once.
+(:mod:`robotino_gym.envs.kernels`, where the observation's layout, :data:`OBSERVATION_FIELDS`,
+is named once); the reward functions here are those kernels over arrays with any leading batch
+shape, for analysis and tests.
 """
 
 from __future__ import annotations
@@ -17,10 +18,12 @@ from robotino_gym.envs.kernels import (
     HEADING_KERNELS,
     HEADING_SCALE,
     OBS_BOUND,
+    OBSERVATION_FIELDS,
     POSITION_SCALE,
     PREVIEW_SCALE,
     REST_KERNEL,
     TRACKING_KERNELS,
+    observation_layout,
 )
 
 #: The observation's bound, the preview points' scale and the reward's scales, defined with the
@@ -48,37 +51,6 @@ class Scales:
     @property
     def twist(self) -> NDArray[np.float64]:
         return np.array([self.speed, self.speed, self.yaw_rate])
-
-
-#: The observation frame, field by field in order: name and length (``K``: preview points,
-#: ``n``: action length). :func:`robotino_gym.envs.kernels.write_frame` writes it,
-#: :func:`observation_layout` gives its slices to readers of observations, and the env
-#: docstring's table describes it (a test checks that the table's indices agree).
-OBSERVATION_FIELDS: tuple[tuple[str, str], ...] = (
-    ("position_error", "2"),  # reference minus estimated position, body frame / max_deviation
-    ("heading_error", "1"),  # reference minus estimated heading, wrapped / pi
-    ("feedforward", "3"),  # reference twist in the body frame / robot limits
-    ("measured_twist", "3"),  # measured body twist / robot limits
-    ("preview", "3K"),  # K preview points: body-frame (x, y) / 1 m, relative heading / pi
-    ("lateral_offset", "1"),  # signed lateral offset from the path / max_deviation
-    ("path_heading_error", "1"),  # heading error to the path tangent / pi
-    ("progress", "1"),  # fraction of the reference done, 0 to 1
-    ("previous_action", "n"),  # previous action in [-1, 1]
-)
-
-
-def observation_layout(preview_points: int, action_dim: int) -> dict[str, slice]:
-    """Slices of the observation frame's fields (:data:`OBSERVATION_FIELDS`), in order."""
-    counts = {"K": preview_points, "n": action_dim}
-    layout, start = {}, 0
-    for name, length in OBSERVATION_FIELDS:
-        if length[-1] in counts:
-            size = int(length[:-1] or 1) * counts[length[-1]]
-        else:
-            size = int(length)
-        layout[name] = slice(start, start + size)
-        start += size
-    return layout
 
 
 def observation_size(preview_points: int, action_dim: int) -> int:

@@ -66,20 +66,25 @@ ROBOT_FIELDS = _names(
     "time_limit",
     "sums",
 )
-R_TAU, R_S_TRUE, R_S_EST, R_DEV = 0, 1, 2, 3
-R_EST, R_WHEEL, R_ODO_SCALE, R_TWIST, R_REF, R_VEL = 4, 7, 10, 13, 16, 19
-R_PROGRESS, R_ARRIVAL, R_TIME_LIMIT, R_SUMS = 22, 23, 24, 25
+# the columns the kernels read, by name (a three-vector by its first column)
+R_TAU, R_S_TRUE, R_S_EST = ROBOT_FIELDS["tau"], ROBOT_FIELDS["s_true"], ROBOT_FIELDS["s_est"]
+R_DEV, R_EST, R_WHEEL = ROBOT_FIELDS["deviation"], ROBOT_FIELDS["est_x"], ROBOT_FIELDS["wheel_1"]
+R_ODO_SCALE, R_TWIST = ROBOT_FIELDS["odo_scale_1"], ROBOT_FIELDS["twist_u"]
+R_REF, R_VEL, R_PROGRESS = ROBOT_FIELDS["ref_x"], ROBOT_FIELDS["ref_vx"], ROBOT_FIELDS["progress"]
+R_ARRIVAL, R_TIME_LIMIT = ROBOT_FIELDS["arrival_time"], ROBOT_FIELDS["time_limit"]
+R_SUMS = ROBOT_FIELDS["sums"]
 ROBOT_SIZE = R_SUMS + N_SUMS
 
 #: Columns of the per-robot integer state ``ints``: control steps since the reset, table row,
 #: localisation fixes used, clean episode, collision, episode over.
 INT_FIELDS = _names("steps", "row", "fixes", "clean", "collision", "done")
-I_STEPS, I_ROW, I_FIXES, I_CLEAN, I_COLLISION, I_DONE = range(6)
-INT_SIZE = 6
+I_STEPS, I_ROW, I_FIXES = INT_FIELDS["steps"], INT_FIELDS["row"], INT_FIELDS["fixes"]
+I_CLEAN, I_COLLISION, I_DONE = INT_FIELDS["clean"], INT_FIELDS["collision"], INT_FIELDS["done"]
+INT_SIZE = len(INT_FIELDS)
 
 #: Integer configuration ``icfg``.
 ICFG = _names(
-    "kind",  # 0 tracking, 1 path
+    "kind",  # KIND_CODES
     "action",  # ACTION_CODES
     "action_dim",
     "plant",  # robotino_gym.model.kernels plant code
@@ -89,11 +94,19 @@ ICFG = _names(
     "localisation",  # 1: laser fixes
     "latency",  # steps of command latency
     "preview_points",
-    "history",
-    "n_boxes",
 )
-ACTION_CODES = {"twist": 0, "wheel_speed": 1, "voltage": 2, "residual": 3}
+K_KIND, K_ACTION, K_ACTION_DIM = ICFG["kind"], ICFG["action"], ICFG["action_dim"]
+K_PLANT, K_BOUNDED, K_ODOMETRY = ICFG["plant"], ICFG["bounded"], ICFG["odometry"]
+K_EXACT, K_LOCALISATION = ICFG["exact_encoders"], ICFG["localisation"]
+K_LATENCY, K_PREVIEW = ICFG["latency"], ICFG["preview_points"]
 KIND_CODES = {"tracking": 0, "path": 1}
+TRACKING, PATH = KIND_CODES["tracking"], KIND_CODES["path"]
+ACTION_CODES = {"twist": 0, "wheel_speed": 1, "voltage": 2, "residual": 3}
+TWIST, WHEEL_SPEED, VOLTAGE = (
+    ACTION_CODES["twist"],
+    ACTION_CODES["wheel_speed"],
+    ACTION_CODES["voltage"],
+)
 
 #: Float configuration ``cfg``.
 CFG = _names(
@@ -120,38 +133,72 @@ CFG = _names(
     "fix_blend",
     "step_max",
 )
-(
-    C_DT,
-    C_MAX_SPEED,
-    C_MAX_YAW,
-    C_MAX_WHEEL,
-    C_SUPPLY,
-    C_WHEEL_DISTANCE,
-    C_KP,
-    C_KP_HEADING,
-    C_RESIDUAL,
-    C_WARP,
-    C_MAX_DEV,
-    C_GOAL_TOL,
-    C_REST,
-    C_PREVIEW_TIME,
-    C_PREVIEW_DIST,
-    C_WINDOW,
-    C_RADIUS,
-    C_RESOLUTION,
-    C_PER_COUNT,
-    C_FIX_RATE,
-    C_FIX_BLEND,
-    C_STEP_MAX,
-) = range(len(CFG))
+C_DT, C_MAX_SPEED, C_MAX_YAW = CFG["dt"], CFG["max_speed"], CFG["max_yaw_rate"]
+C_MAX_WHEEL, C_SUPPLY = CFG["max_wheel_speed"], CFG["supply_voltage"]
+C_WHEEL_DISTANCE, C_KP, C_KP_HEADING = CFG["wheel_distance"], CFG["k_p"], CFG["k_p_heading"]
+C_RESIDUAL, C_WARP, C_MAX_DEV = CFG["residual_scale"], CFG["time_warp"], CFG["max_deviation"]
+C_GOAL_TOL, C_REST = CFG["goal_tolerance"], CFG["rest_speed"]
+C_PREVIEW_TIME, C_PREVIEW_DIST = CFG["preview_time"], CFG["preview_distance"]
+C_WINDOW, C_RADIUS, C_RESOLUTION = CFG["window"], CFG["radius"], CFG["encoder_resolution"]
+C_PER_COUNT, C_FIX_RATE, C_FIX_BLEND = CFG["per_count"], CFG["fix_rate"], CFG["fix_blend"]
+C_STEP_MAX = CFG["step_max"]
 
 #: Columns of the per-row table metadata ``meta``.
 META_FIELDS = _names("spacing", "length", "duration", "clearance", "side", "goal_x", "goal_y")
-M_SPACING, M_LENGTH, M_DURATION, M_CLEARANCE, M_SIDE, M_GOAL_X, M_GOAL_Y = range(7)
+M_SPACING, M_LENGTH, M_DURATION = (
+    META_FIELDS["spacing"],
+    META_FIELDS["length"],
+    META_FIELDS["duration"],
+)
+M_CLEARANCE, M_SIDE = META_FIELDS["clearance"], META_FIELDS["side"]
+M_GOAL_X, M_GOAL_Y = META_FIELDS["goal_x"], META_FIELDS["goal_y"]
 #: Columns of the per-row table counts ``counts``: valid reference and path samples.
 N_REF, N_PATH = 0, 1
-#: Columns of the obstacle table ``boxes`` ``(rows, n_boxes, 6)``.
+#: Columns of the obstacle table ``boxes`` ``(rows, n_boxes, 6)``: centre, half extents, and
+#: cos and sin of the facing.
 B_CX, B_CY, B_HX, B_HY, B_COS, B_SIN = range(6)
+
+#: The observation frame, field by field in order: name and length (``K``: preview points,
+#: ``n``: action length). :func:`write_frame` writes it,
+#: :func:`observation_layout` gives its slices to readers of observations, and the env
+#: docstring's table describes it (a test checks that the table's indices agree).
+OBSERVATION_FIELDS: tuple[tuple[str, str], ...] = (
+    ("position_error", "2"),  # reference minus estimated position, body frame / max_deviation
+    ("heading_error", "1"),  # reference minus estimated heading, wrapped / pi
+    ("feedforward", "3"),  # reference twist in the body frame / robot limits
+    ("measured_twist", "3"),  # measured body twist / robot limits
+    ("preview", "3K"),  # K preview points: body-frame (x, y) / 1 m, relative heading / pi
+    ("lateral_offset", "1"),  # signed lateral offset from the path / max_deviation
+    ("path_heading_error", "1"),  # heading error to the path tangent / pi
+    ("progress", "1"),  # fraction of the reference done, 0 to 1
+    ("previous_action", "n"),  # previous action in [-1, 1]
+)
+
+
+def observation_layout(preview_points: int, action_dim: int) -> dict[str, slice]:
+    """Slices of the observation frame's fields (:data:`OBSERVATION_FIELDS`), in order."""
+    counts = {"K": preview_points, "n": action_dim}
+    layout, start = {}, 0
+    for name, length in OBSERVATION_FIELDS:
+        if length[-1] in counts:
+            size = int(length[:-1] or 1) * counts[length[-1]]
+        else:
+            size = int(length)
+        layout[name] = slice(start, start + size)
+        start += size
+    return layout
+
+
+# where write_frame puts each field: fixed offsets before the preview points, and offsets after
+# their end for the fields that follow them
+_LAYOUT = observation_layout(1, 1)
+O_POSITION, O_HEADING = _LAYOUT["position_error"].start, _LAYOUT["heading_error"].start
+O_FEEDFORWARD, O_TWIST = _LAYOUT["feedforward"].start, _LAYOUT["measured_twist"].start
+O_PREVIEW = _LAYOUT["preview"].start
+O_LATERAL, O_PATH_HEADING, O_PROGRESS, O_ACTION = (
+    _LAYOUT[name].start - _LAYOUT["preview"].stop
+    for name in ("lateral_offset", "path_heading_error", "progress", "previous_action")
+)
 
 #: Observation bound, preview scale and the reward's scales (:mod:`robotino_gym.envs.core`).
 OBS_BOUND = 10.0
@@ -346,13 +393,13 @@ def _put(frames, i: int, k: int, value: float) -> None:
 @njit(cache=True, error_model="numpy")
 def write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, counts, frames):
     """The observation frame of robot ``i`` on table row ``row`` (layout:
-    ``core.OBSERVATION_FIELDS``), each value clipped to ``OBS_BOUND``, into ``frames[i, 0]``."""
-    k_points = icfg[9]
-    n_act = icfg[2]
+    :data:`OBSERVATION_FIELDS`), each value clipped to ``OBS_BOUND``, into ``frames[i, 0]``."""
+    k_points = icfg[K_PREVIEW]
+    n_act = icfg[K_ACTION_DIM]
     dt = cfg[C_DT]
     spacing, length = meta[row, M_SPACING], meta[row, M_LENGTH]
     n_ref, n_path = counts[row, N_REF], counts[row, N_PATH]
-    if icfg[5]:
+    if icfg[K_ODOMETRY]:
         ex, ey, ephi = robot[i, R_EST], robot[i, R_EST + 1], robot[i, R_EST + 2]
     else:
         ex, ey, ephi = state[i, 0], state[i, 1], state[i, 2]
@@ -362,37 +409,39 @@ def write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, c
     inv_w = 1.0 / cfg[C_MAX_YAW]
     dx = robot[i, R_REF] - ex
     dy = robot[i, R_REF + 1] - ey
-    _put(frames, i, 0, (c * dx + sn * dy) * inv_pos)
-    _put(frames, i, 1, (c * dy - sn * dx) * inv_pos)
-    _put(frames, i, 2, wrap(robot[i, R_REF + 2] - ephi) / np.pi)
+    _put(frames, i, O_POSITION, (c * dx + sn * dy) * inv_pos)
+    _put(frames, i, O_POSITION + 1, (c * dy - sn * dx) * inv_pos)
+    _put(frames, i, O_HEADING, wrap(robot[i, R_REF + 2] - ephi) / np.pi)
     vx, vy = robot[i, R_VEL], robot[i, R_VEL + 1]
-    _put(frames, i, 3, (c * vx + sn * vy) * inv_v)
-    _put(frames, i, 4, (c * vy - sn * vx) * inv_v)
-    _put(frames, i, 5, robot[i, R_VEL + 2] * inv_w)
-    _put(frames, i, 6, robot[i, R_TWIST] * inv_v)
-    _put(frames, i, 7, robot[i, R_TWIST + 1] * inv_v)
-    _put(frames, i, 8, robot[i, R_TWIST + 2] * inv_w)
+    _put(frames, i, O_FEEDFORWARD, (c * vx + sn * vy) * inv_v)
+    _put(frames, i, O_FEEDFORWARD + 1, (c * vy - sn * vx) * inv_v)
+    _put(frames, i, O_FEEDFORWARD + 2, robot[i, R_VEL + 2] * inv_w)
+    _put(frames, i, O_TWIST, robot[i, R_TWIST] * inv_v)
+    _put(frames, i, O_TWIST + 1, robot[i, R_TWIST + 1] * inv_v)
+    _put(frames, i, O_TWIST + 2, robot[i, R_TWIST + 2] * inv_w)
     s_est = robot[i, R_S_EST]
     for k in range(k_points):
-        if icfg[0] == 0:
+        if icfg[K_KIND] == TRACKING:
             tau = robot[i, R_TAU] + cfg[C_PREVIEW_TIME] * (k + 1)
             qx, qy, qphi, _, _, _ = reference_at(ref, row, n_ref, dt, tau)
         else:
             s = s_est + cfg[C_PREVIEW_DIST] * (k + 1)
             qx, qy, qphi, _, _ = path_at(coef, row, spacing, length, n_path, s)
         px, py = qx - ex, qy - ey
-        _put(frames, i, 9 + 3 * k, (c * px + sn * py) / PREVIEW_SCALE)
-        _put(frames, i, 10 + 3 * k, (c * py - sn * px) / PREVIEW_SCALE)
-        _put(frames, i, 11 + 3 * k, wrap(qphi - ephi) / np.pi)
+        _put(frames, i, O_PREVIEW + 3 * k, (c * px + sn * py) / PREVIEW_SCALE)
+        _put(frames, i, O_PREVIEW + 1 + 3 * k, (c * py - sn * px) / PREVIEW_SCALE)
+        _put(frames, i, O_PREVIEW + 2 + 3 * k, wrap(qphi - ephi) / np.pi)
     x, y, phi_path, tx, ty = path_at(coef, row, spacing, length, n_path, s_est)
     ox, oy = ex - x, ey - y
-    j = 9 + 3 * k_points
-    _put(frames, i, j, (tx * oy - ty * ox) * inv_pos)
-    _put(frames, i, j + 1, wrap(phi_path - ephi) / np.pi)
-    progress = robot[i, R_TAU] / meta[row, M_DURATION] if icfg[0] == 0 else s_est / length
-    _put(frames, i, j + 2, progress)
+    j = O_PREVIEW + 3 * k_points  # the end of the preview points
+    _put(frames, i, j + O_LATERAL, (tx * oy - ty * ox) * inv_pos)
+    _put(frames, i, j + O_PATH_HEADING, wrap(phi_path - ephi) / np.pi)
+    progress = (
+        robot[i, R_TAU] / meta[row, M_DURATION] if icfg[K_KIND] == TRACKING else s_est / length
+    )
+    _put(frames, i, j + O_PROGRESS, progress)
     for k in range(n_act):
-        _put(frames, i, j + 3 + k, prev_action[i, k])
+        _put(frames, i, j + O_ACTION + k, prev_action[i, k])
 
 
 @njit(cache=True, error_model="numpy")
@@ -419,7 +468,7 @@ def refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, s_gu
     s, d = project(coef, row, spacing, length, n_path, px, py, s_guess, window)
     robot[i, R_S_TRUE] = s
     robot[i, R_DEV] = d
-    if icfg[5] and not ints[i, I_CLEAN]:
+    if icfg[K_ODOMETRY] and not ints[i, I_CLEAN]:
         ex, ey = robot[i, R_EST], robot[i, R_EST + 1]
         s_est, _ = project(coef, row, spacing, length, n_path, ex, ey, s_est_guess, window)
         robot[i, R_S_EST] = s_est
@@ -435,23 +484,23 @@ def refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, s_gu
 def _plant_input(i, icfg, cfg, state, robot, actions):
     """Robot ``i``'s action as the plant's input: ``(rate, u, v, w)`` with the reference
     clock's rate."""
-    code = icfg[1]
+    code = icfg[K_ACTION]
     a0, a1, a2 = actions[i, 0], actions[i, 1], actions[i, 2]
-    if code == 0:
+    if code == TWIST:
         return 1.0, a0 * cfg[C_MAX_SPEED], a1 * cfg[C_MAX_SPEED], a2 * cfg[C_MAX_YAW]
-    if code == 1:
+    if code == WHEEL_SPEED:
         q = cfg[C_MAX_WHEEL]
         u, v, w = body_twist(a0 * q, a1 * q, a2 * q, cfg[C_WHEEL_DISTANCE])
         return 1.0, u, v, w
-    if code == 2:
+    if code == VOLTAGE:
         supply = cfg[C_SUPPLY]
         return 1.0, a0 * supply, a1 * supply, a2 * supply
     rate = 1.0
     vx, vy, vw = robot[i, R_VEL], robot[i, R_VEL + 1], robot[i, R_VEL + 2]
-    if icfg[2] == 4:
+    if icfg[K_ACTION_DIM] == 4:
         rate = 1.0 + cfg[C_WARP] * actions[i, 3]
         vx, vy, vw = vx * rate, vy * rate, vw * rate
-    if icfg[5]:
+    if icfg[K_ODOMETRY]:
         mx, my, mphi = robot[i, R_EST], robot[i, R_EST + 1], robot[i, R_EST + 2]
     else:
         mx, my, mphi = state[i, 0], state[i, 1], state[i, 2]
@@ -468,7 +517,7 @@ def _plant_input(i, icfg, cfg, state, robot, actions):
 def _sense(i, icfg, cfg, state, robot, ints, fix_noise, time, clean):
     """Robot ``i``'s sensors after a plant step: measured twist, odometry estimate with its
     localisation fixes (a clean robot sees its true pose and twist)."""
-    if not icfg[5]:
+    if not icfg[K_ODOMETRY]:
         for k in range(3):
             robot[i, R_TWIST + k] = state[i, 3 + k]
         return
@@ -478,7 +527,7 @@ def _sense(i, icfg, cfg, state, robot, ints, fix_noise, time, clean):
         robot[i, R_WHEEL], robot[i, R_WHEEL + 1], robot[i, R_WHEEL + 2],
         state[i, 6], state[i, 7], state[i, 8],
         robot[i, R_ODO_SCALE], robot[i, R_ODO_SCALE + 1], robot[i, R_ODO_SCALE + 2],
-        icfg[6] != 0, cfg[C_RESOLUTION], cfg[C_PER_COUNT], cfg[C_WHEEL_DISTANCE],
+        icfg[K_EXACT] != 0, cfg[C_RESOLUTION], cfg[C_PER_COUNT], cfg[C_WHEEL_DISTANCE],
     )  # fmt: skip
     for k in range(3):
         robot[i, R_WHEEL + k] = state[i, 6 + k]
@@ -488,7 +537,7 @@ def _sense(i, icfg, cfg, state, robot, ints, fix_noise, time, clean):
             robot[i, R_EST + k] = state[i, k]
         return
     robot[i, R_TWIST], robot[i, R_TWIST + 1], robot[i, R_TWIST + 2] = du / dt, dv / dt, dw / dt
-    if icfg[7]:
+    if icfg[K_LOCALISATION]:
         rate, eps = cfg[C_FIX_RATE], 1e-9
         if math.floor(time * rate + eps) != math.floor((time - dt) * rate + eps):
             n = min(ints[i, I_FIXES], fix_noise.shape[1] - 1)
@@ -512,11 +561,11 @@ def step_robot(
     clean = ints[i, I_CLEAN] != 0
     duration = meta[row, M_DURATION]
     length = meta[row, M_LENGTH]
-    n_act = icfg[2]
+    n_act = icfg[K_ACTION_DIM]
     size = state.shape[1]
     rate, cu, cv, cw = _plant_input(i, icfg, cfg, state, robot, actions)
     # command latency: a clean robot's command acts at once (its buffer is filled, not used)
-    latency = icfg[8]
+    latency = icfg[K_LATENCY]
     if latency:
         au, av, aw = pending[i, 0, 0], pending[i, 0, 1], pending[i, 0, 2]
         for j in range(latency - 1):
@@ -527,7 +576,9 @@ def step_robot(
         pending[i, latency - 1, 2] = cw
         if not clean:
             cu, cv, cw = au, av, aw
-    plant_step(icfg[3], plant, i, state, cu, cv, cw, icfg[1] == 2, dt, scratch, i)
+    plant_step(
+        icfg[K_PLANT], plant, i, state, cu, cv, cw, icfg[K_ACTION] == VOLTAGE, dt, scratch, i
+    )
     for k in range(size):
         state[i, k] = scratch[i, k]
     ints[i, I_STEPS] += 1
@@ -549,7 +600,7 @@ def step_robot(
     if deviation > meta[row, M_CLEARANCE] - radius:
         collision = clearance(boxes, row, meta[row, M_SIDE], x, y) < radius
     deviated = deviation > cfg[C_MAX_DEV]
-    if icfg[0] == 0:
+    if icfg[K_KIND] == TRACKING:
         ended = robot[i, R_TAU] >= duration - 1e-12
     else:
         ended = robot[i, R_S_TRUE] >= length - cfg[C_GOAL_TOL]
@@ -565,19 +616,19 @@ def step_robot(
     ints[i, I_COLLISION] = collision
 
     # reward
-    error = tracking_error if icfg[0] == 0 else deviation
+    error = tracking_error if icfg[K_KIND] == TRACKING else deviation
     delta = robot[i, R_PROGRESS] - progress_before
     change = mean_square_change(actions, prev_action, i, n_act)
     steps_left = 0.0
     if arrived or failed:
         steps_left = max(math.ceil((robot[i, R_TIME_LIMIT] - time) / dt - 1e-9), 0.0)
-    if icfg[4]:
+    if icfg[K_BOUNDED]:
         u, v, w = state[i, 3], state[i, 4], state[i, 5]
         speed = math.sqrt((u**2 + v**2) / cfg[C_MAX_SPEED] ** 2 + (w / cfg[C_MAX_YAW]) ** 2)
         bonus = steps_left * cfg[C_STEP_MAX]
         bounded_terms(error, heading_error, speed, ended, change, delta, cfg[C_MAX_DEV],
                       arrived, bonus, terms, i)  # fmt: skip
-        if icfg[0] == 1:
+        if icfg[K_KIND] == PATH:
             # on the way, half of each step's terms is paid only at the planned pace or faster
             # and the other half only within the planned time; at the end of the path in full
             pace = min(max(delta * duration / dt, 0.0), 1.0)

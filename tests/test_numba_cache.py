@@ -40,7 +40,7 @@ env.reset(seed=0)
 for _ in range(3):
     env.step(env.action_space.sample())
 pose = np.zeros(3)
-kernels.integrate_pose(pose, 0.3, -0.1, 0.5, 0.02, pose)
+pose[:] = kernels.arc(pose[0], pose[1], pose[2], 0.3, -0.1, 0.5, 0.02)
 
 dispatchers = {{}}
 for name, module in list(sys.modules.items()):

@@ -54,12 +54,6 @@ def arc(x: float, y: float, phi: float, u: float, v: float, w: float, dt: float)
 
 
 @njit(cache=True)
-def integrate_pose(pose, u: float, v: float, w: float, dt: float, out) -> None:
-    """``out`` ``(3,)``: :func:`arc` from ``pose`` ``(3,)``; ``out`` may be ``pose``."""
-    out[0], out[1], out[2] = arc(pose[0], pose[1], pose[2], u, v, w, dt)
-
-
-@njit(cache=True)
 def body_twist(q1: float, q2: float, q3: float, wheel_distance: float):
     """``(u, v, w) = T^-1 q`` from wheel surface speeds (2.22)."""
     return (
@@ -479,7 +473,7 @@ def _wheel_forces_to_body(f1, f2, f3, ll):
 def _arc_step(x, y, hc, hs, zu, zv, w, h):
     """Advance world position ``x + i y`` and heading phasor ``hc + i hs = e^{i phi}`` along an
     arc: the body twist ``z = zu + i zv``, ``w`` is constant over ``h``; the displacement is
-    ``z h e^{i (phi + w h / 2)} sinc(w h / 2)`` (see :func:`integrate_pose`).
+    ``z h e^{i (phi + w h / 2)} sinc(w h / 2)`` (see :func:`arc`).
     Returns ``(x, y, hc, hs)``.
     """
     half = 0.5 * h * w

@@ -18,9 +18,12 @@ Record with the code importable as ``robotino_gym``::
 
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
 import zlib
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -183,6 +186,24 @@ def record(names: Iterable[str] | None = None) -> dict[str, np.ndarray]:
             for k, v in fn(env_id, kwargs, _seed(name)).items():
                 out[f"{name}/{path}/{k}"] = v
     return out
+
+
+def record_in_process(
+    names: Iterable[str], out: Path, code: Path, env: dict[str, str] | None = None
+) -> dict[str, np.ndarray]:
+    """:func:`record` run by this script in a fresh process on the package at ``code`` (with
+    ``env`` added to the environment), written to ``out`` and read back."""
+    done = subprocess.run(
+        [sys.executable, str(Path(__file__).resolve()), str(out), *names],
+        cwd=code,
+        env={**os.environ, **(env or {}), "PYTHONPATH": str(code)},
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr[-4000:]
+    with np.load(out) as data:
+        return {k: data[k] for k in data.files}
 
 
 def differences(golden: dict[str, np.ndarray], current: dict[str, np.ndarray]) -> list[str]:

@@ -11,10 +11,8 @@ differ, so the exemption cannot outlive its reason.
 from __future__ import annotations
 
 import hashlib
-import os
 import shutil
 import subprocess
-import sys
 import tarfile
 from pathlib import Path
 
@@ -67,20 +65,9 @@ def _recorded_at_pin(request: pytest.FixtureRequest, names: tuple[str, ...]) -> 
     folder = Path(store.mkdir("golden_rollouts")) if store is not None else tmp
     cache = folder / f"{key.hexdigest()[:24]}.npz"
     if not cache.exists():
-        code = _pinned_source(tmp)
-        out = tmp / "golden.npz"
-        env = {**os.environ, "PYTHONPATH": str(code)}
-        done = subprocess.run(
-            [sys.executable, str(ROOT / "tests" / "golden.py"), str(out), *names],
-            cwd=code,
-            env=env,
-            capture_output=True,
-            text=True,
-            check=False,
-        )
-        assert done.returncode == 0, done.stderr[-4000:]
-        if cache != out:
-            shutil.copyfile(out, cache)
+        golden.record_in_process(names, tmp / "golden.npz", _pinned_source(tmp))
+        if cache != tmp / "golden.npz":
+            shutil.copyfile(tmp / "golden.npz", cache)
     with np.load(cache) as data:
         return {k: data[k] for k in data.files}
 

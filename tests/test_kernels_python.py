@@ -2,12 +2,7 @@
 coverage) and give the compiled numbers: a few golden cases recorded in a subprocess without
 the JIT, compared with the same cases compiled."""
 
-import os
-import subprocess
-import sys
 from pathlib import Path
-
-import numpy as np
 
 from tests import golden
 
@@ -21,19 +16,9 @@ CASES = (
 
 
 def test_the_kernels_run_as_python_and_agree_with_the_compiled_ones(tmp_path):
-    out = tmp_path / "python.npz"
-    env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "PYTHONPATH": str(ROOT)}
-    done = subprocess.run(
-        [sys.executable, str(ROOT / "tests" / "golden.py"), str(out), *CASES],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        check=False,
+    python = golden.record_in_process(
+        CASES, tmp_path / "python.npz", ROOT, env={"NUMBA_DISABLE_JIT": "1"}
     )
-    assert done.returncode == 0, done.stderr[-4000:]
-    with np.load(out) as data:
-        python = {k: data[k] for k in data.files}
     compiled = golden.record(CASES)
     assert set(python) == set(compiled)
     assert golden.differences(python, compiled) == []

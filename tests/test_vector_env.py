@@ -179,8 +179,8 @@ def test_parallel_batch_equals_each_robot_stepped_alone(plant):
         core.step(actions)
         for i in range(n):
             rows = {name: value[i : i + 1] for name, value in alone.items()}
-            kernels.step_batch(
-                core.icfg, core.cfg, core.weight_vector, rows["plant_params"], rows["state"],
+            kernels.step_robots(
+                0, 1, core.icfg, core.cfg, core.weight_vector, rows["plant_params"], rows["state"],
                 rows["robot"], rows["ints"], rows["pending"], rows["prev_action"],
                 rows["fix_noise"], t.ref, t.coef, t.meta, t.counts, t.boxes, actions[i : i + 1],
                 rows["frames"], rows["terms"], rows["_scratch"], rows["_out"],

@@ -43,9 +43,8 @@ from robotino_gym.envs.kernels import (
     R_S_TRUE,
     R_SUMS,
     R_TAU,
-    R_TIME_LIMIT,
+    R_TRACKING,
     R_TWIST,
-    R_WHEEL,
 )
 from robotino_gym.envs.tables import EpisodeTables
 from robotino_gym.envs.tasks import Episode, TaskSource
@@ -53,7 +52,7 @@ from robotino_gym.metrics import N_SUMS, summary
 from robotino_gym.model import RobotinoParams
 from robotino_gym.model.kernels import PLANT_VECTOR_SIZE, plant_code, plant_vector
 from robotino_gym.model.odometry import LaserLocalisation
-from robotino_gym.model.plants import POSE, WHEEL_ANGLES, make_plant, randomise_plant
+from robotino_gym.model.plants import POSE, make_plant, randomise_plant
 
 KINDS = ("tracking", "path")
 #: Largest arc-length step of one Newton iteration of the nearest-point search [m]: the
@@ -341,25 +340,13 @@ class BatchCore:
                     self.localisation.noise_std
                 )
         # every draw has succeeded: the new episodes replace the old ones
-        robot[idx] = 0.0
-        robot[idx, R_ODO_SCALE : R_ODO_SCALE + 3] = odo_scale
-        self.state[idx] = self.nominal_plant.initial_state(starts)
         duration = self.tables.duration[rows[idx]]
-        robot[idx, R_TIME_LIMIT] = cfg.time_limit_factor * duration + cfg.settle_time
-        robot[idx, R_ARRIVAL] = np.nan
-        robot[idx, R_EST : R_EST + 3] = self.state[idx][:, POSE]
-        robot[idx, R_WHEEL : R_WHEEL + 3] = self.state[idx][:, WHEEL_ANGLES]
-        ints[idx, I_STEPS] = 0
-        ints[idx, I_FIXES] = 0
-        ints[idx, I_COLLISION] = 0
-        ints[idx, I_DONE] = 0
-        self.prev_action[idx] = 0.0
-        self.pending[idx] = 0.0
-        self.terms[idx] = 0.0
         t = self.tables
         kernels.reset_robots(
-            idx, self.icfg, self.cfg, self.state, robot, ints, self.prev_action, t.ref, t.coef,
-            t.meta, t.counts, self.frames,
+            idx, self.nominal_plant.initial_state(starts), odo_scale,
+            cfg.time_limit_factor * duration + cfg.settle_time, self.icfg, self.cfg, self.state,
+            robot, ints, self.pending, self.prev_action, t.ref, t.coef, t.meta, t.counts,
+            self.frames, self.terms,
         )  # fmt: skip
 
     def _sample_task(self, i: int, rng: np.random.Generator, track: Any) -> Episode:
@@ -385,7 +372,8 @@ class BatchCore:
 
     # ------------------------------------------------------------------ step
     def step(self, actions: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-        """Advance every robot by one control period (:func:`kernels.step_batch`).
+        """Advance every robot by one control period (:func:`kernels.step_robots`, or
+        :func:`kernels.step_batch` on the thread pool from :data:`kernels.PARALLEL_MIN` robots).
 
         ``actions`` ``(N, n)`` float64 in [-1, 1], as :func:`~robotino_gym.envs.core.check_action`
         returns them: the public ``step`` of the single and the batch env validates the action
@@ -394,11 +382,11 @@ class BatchCore:
         """
         if self.ints[:, I_DONE].any():
             raise RuntimeError("step() on a finished episode; reset it first")
-        if self.n == 1:
-            self._out[0] = kernels.step_one(*self._kernel_arrays(actions))
-        else:
+        if self.n >= kernels.PARALLEL_MIN:
             step_batch: Callable[..., None] = kernels.step_batch  # a compiled dispatcher
             step_batch(*self._kernel_arrays(actions), self._out)
+        else:
+            kernels.step_robots(0, self.n, *self._kernel_arrays(actions), self._out)
         obs = self.frames.reshape(self.n, self.obs_dim).copy()
         out = self._out
         return obs, out[:, 0].copy(), out[:, 1] != 0, out[:, 2] != 0
@@ -418,8 +406,14 @@ class BatchCore:
         truncated)`` with the observation ``(obs_dim,)`` and plain Python scalars."""
         if self.ints[0, I_DONE]:
             raise RuntimeError("step() on a finished episode; reset it first")
-        reward, terminated, truncated = kernels.step_one(*self._kernel_arrays(action))
-        return self.frames[0].reshape(self.obs_dim).copy(), reward, terminated, truncated
+        out = self._out
+        kernels.step_robots(0, 1, *self._kernel_arrays(action), out)
+        return (
+            self.frames[0].reshape(self.obs_dim).copy(),
+            out.item(0),
+            out.item(1) != 0.0,
+            out.item(2) != 0.0,
+        )
 
     # ------------------------------------------------------------------ observation, reports
     def observe(self, mask: NDArray[np.bool_] | None = None) -> NDArray[np.float32]:
@@ -471,7 +465,6 @@ class BatchCore:
         episode = self.tables.episodes[ints[I_ROW]]
         pose = self.state[i, :3].copy()
         ref = robot[R_REF : R_REF + 3].copy()
-        x, y = values[R_REF] - pose.item(0), values[R_REF + 1] - pose.item(1)
         return {
             "task": episode.name if episode is not None else "",
             "time": ints[I_STEPS] * self.config.dt,
@@ -479,7 +472,7 @@ class BatchCore:
             "pose": pose,
             "pose_estimate": robot[R_EST : R_EST + 3].copy() if self.uses_odometry else pose.copy(),
             "pose_reference": ref,
-            "tracking_error": math.hypot(x, y),
+            "tracking_error": values[R_TRACKING],
             "path_deviation": values[R_DEV],
             "arc_length": values[R_S_TRUE],
             "collision": bool(ints[I_COLLISION]),

@@ -34,7 +34,8 @@ def _names(*names: str) -> dict[str, int]:
 
 
 #: Columns of the per-robot float state ``robot`` ``(N, len(ROBOT_FIELDS))``: reference clock
-#: ``tau`` [s], arc lengths of the true and the estimated pose, path deviation, pose estimate,
+#: ``tau`` [s], arc lengths of the true and the estimated pose, path deviation and tracking
+#: error (of the true pose) [m], pose estimate,
 #: encoder angles at the last reading, odometry calibration, measured twist, reference pose and
 #: velocity, progress, arrival time (NaN before), time limit, and the metrics' running sums
 #: (:data:`robotino_gym.metrics.SUMS`).
@@ -43,6 +44,7 @@ ROBOT_FIELDS = _names(
     "s_true",
     "s_est",
     "deviation",
+    "tracking_error",
     "est_x",
     "est_y",
     "est_phi",
@@ -68,7 +70,8 @@ ROBOT_FIELDS = _names(
 )
 # the columns the kernels read, by name (a three-vector by its first column)
 R_TAU, R_S_TRUE, R_S_EST = ROBOT_FIELDS["tau"], ROBOT_FIELDS["s_true"], ROBOT_FIELDS["s_est"]
-R_DEV, R_EST, R_WHEEL = ROBOT_FIELDS["deviation"], ROBOT_FIELDS["est_x"], ROBOT_FIELDS["wheel_1"]
+R_DEV, R_TRACKING = ROBOT_FIELDS["deviation"], ROBOT_FIELDS["tracking_error"]
+R_EST, R_WHEEL = ROBOT_FIELDS["est_x"], ROBOT_FIELDS["wheel_1"]
 R_ODO_SCALE, R_TWIST = ROBOT_FIELDS["odo_scale_1"], ROBOT_FIELDS["twist_u"]
 R_REF, R_VEL, R_PROGRESS = ROBOT_FIELDS["ref_x"], ROBOT_FIELDS["ref_vx"], ROBOT_FIELDS["progress"]
 R_ARRIVAL, R_TIME_LIMIT = ROBOT_FIELDS["arrival_time"], ROBOT_FIELDS["time_limit"]
@@ -229,7 +232,7 @@ def hermite(p0: float, m0: float, p1: float, m1: float, u: float, h: float) -> f
     return h00 * p0 + h10 * h * m0 + h01 * p1 + h11 * h * m1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def reference_at(ref, row: int, n_ref: int, dt: float, tau: float):
     """Reference pose and world velocity ``(x, y, phi, vx, vy, w)`` of table row ``row`` of
     ``ref`` ``(rows, K, 6)`` at reference time ``tau``. Grid times read the table; between grid
@@ -283,7 +286,7 @@ def path_at(coef, row: int, spacing: float, length: float, n_path: int, s: float
     return x, y, phi, tx / norm, ty / norm
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def project(coef, row: int, spacing: float, length: float, n_path: int, px, py, s_guess, window):
     """Nearest path point of table row ``row`` to ``(px, py)``, continued from ``s_guess``:
     ``(s, distance)``.
@@ -390,7 +393,7 @@ def _put(frames, i: int, k: int, value: float) -> None:
     frames[i, 0, k] = min(max(value, -OBS_BOUND), OBS_BOUND)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, counts, frames):
     """The observation frame of robot ``i`` on table row ``row`` (layout:
     :data:`OBSERVATION_FIELDS`), each value clipped to ``OBS_BOUND``, into ``frames[i, 0]``."""
@@ -458,9 +461,10 @@ def clip_action(action, out) -> bool:
 
 
 # --------------------------------------------------------------------------- one robot
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, s_guess, s_est_guess):
-    """Path projection of robot ``i``'s true and estimated pose, progress and reference."""
+    """Path projection of robot ``i``'s true and estimated pose, progress, reference and
+    tracking error."""
     spacing, length = meta[row, M_SPACING], meta[row, M_LENGTH]
     n_path = counts[row, N_PATH]
     window = cfg[C_WINDOW]
@@ -478,9 +482,10 @@ def refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, s_gu
     x, y, phi, vx, vy, w = reference_at(ref, row, counts[row, N_REF], cfg[C_DT], robot[i, R_TAU])
     robot[i, R_REF], robot[i, R_REF + 1], robot[i, R_REF + 2] = x, y, phi
     robot[i, R_VEL], robot[i, R_VEL + 1], robot[i, R_VEL + 2] = vx, vy, w
+    robot[i, R_TRACKING] = math.hypot(x - px, y - py)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _plant_input(i, icfg, cfg, state, robot, actions):
     """Robot ``i``'s action as the plant's input: ``(rate, u, v, w)`` with the reference
     clock's rate."""
@@ -513,7 +518,7 @@ def _plant_input(i, icfg, cfg, state, robot, actions):
     return rate, u, v, w
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _sense(i, icfg, cfg, state, robot, ints, fix_noise, time, clean):
     """Robot ``i``'s sensors after a plant step: measured twist, odometry estimate with its
     localisation fixes (a clean robot sees its true pose and twist)."""
@@ -549,7 +554,7 @@ def _sense(i, icfg, cfg, state, robot, ints, fix_noise, time, clean):
     robot[i, R_EST], robot[i, R_EST + 1], robot[i, R_EST + 2] = x, y, phi
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def step_robot(
     i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
     ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
@@ -591,7 +596,7 @@ def step_robot(
 
     # errors, metrics, termination
     x, y = state[i, 0], state[i, 1]
-    tracking_error = math.hypot(robot[i, R_REF] - x, robot[i, R_REF + 1] - y)
+    tracking_error = robot[i, R_TRACKING]
     heading_error = wrap(robot[i, R_REF + 2] - state[i, 2])
     deviation = robot[i, R_DEV]
     accumulate(robot, i, R_SUMS, deviation, tracking_error, heading_error)
@@ -658,9 +663,25 @@ def step_robot(
 
 
 # --------------------------------------------------------------------------- the batch
-#: Batches smaller than this step their robots on the calling thread: waking the thread pool
-#: costs more than it saves there (and far more when another process holds a core).
+#: Batches smaller than this step their robots on the calling thread (:func:`step_robots`):
+#: waking the thread pool costs more than it saves there (and far more when another process
+#: holds a core).
 PARALLEL_MIN = 256
+
+
+@njit(cache=True, error_model="numpy")
+def step_robots(
+    start, stop, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action,
+    fix_noise, ref, coef, meta, counts, boxes, actions, frames, terms, scratch, out,
+):  # fmt: skip
+    """Advance robots ``start`` to ``stop - 1`` by one control period (:func:`step_robot`, its
+    body compiled into this loop) on the calling thread; ``out`` ``(N, 3)``: reward,
+    terminated and truncated (0 or 1) of each robot."""
+    for i in range(start, stop):
+        out[i, 0], out[i, 1], out[i, 2] = step_robot(
+            i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
+            ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
+        )  # fmt: skip
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -668,18 +689,9 @@ def step_batch(
     icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
     ref, coef, meta, counts, boxes, actions, frames, terms, scratch, out,
 ):  # fmt: skip
-    """Advance every robot by one control period (:func:`step_robot`; in parallel from
-    :data:`PARALLEL_MIN` robots on); ``out`` ``(N, 3)``: reward, terminated and truncated (0 or
-    1) of each robot."""
-    n = state.shape[0]
-    if n < PARALLEL_MIN:
-        for i in range(n):
-            out[i, 0], out[i, 1], out[i, 2] = step_robot(
-                i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action,
-                fix_noise, ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
-            )  # fmt: skip
-        return
-    for i in prange(n):
+    """:func:`step_robots` of every robot, shared out over Numba's thread pool (for batches of
+    :data:`PARALLEL_MIN` robots or more)."""
+    for i in prange(state.shape[0]):
         r, te, tr = step_robot(
             i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
             ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
@@ -690,23 +702,38 @@ def step_batch(
 
 
 @njit(cache=True, error_model="numpy")
-def step_one(
-    icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
-    ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
+def reset_robots(
+    idx, initial, odo_scale, time_limit, icfg, cfg, state, robot, ints, pending, prev_action,
+    ref, coef, meta, counts, frames, terms,
 ):  # fmt: skip
-    """:func:`step_robot` of robot 0, without the thread pool's start-up."""
-    return step_robot(
-        0, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
-        ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
-    )  # fmt: skip
-
-
-@njit(cache=True, error_model="numpy")
-def reset_robots(idx, icfg, cfg, state, robot, ints, prev_action, ref, coef, meta, counts, frames):
-    """After a reset of the robots ``idx`` (their state, clock and estimate set): path, reference
-    and observation frame, copied into every history slot."""
+    """Start the episodes of robots ``idx`` (their table row and clean flag set, their draws
+    made): plant state ``initial[n]`` for robot ``idx[n]``, odometry calibration
+    ``odo_scale[n]``, time limit ``time_limit[n]`` [s]; clock, estimate, counters, latency
+    buffer, previous action and reward terms cleared; then path, reference and observation
+    frame, copied into every history slot."""
     for n in range(idx.shape[0]):
         i = idx[n]
+        for k in range(robot.shape[1]):
+            robot[i, k] = 0.0
+        for k in range(state.shape[1]):
+            state[i, k] = initial[n, k]
+        for k in range(3):
+            robot[i, R_ODO_SCALE + k] = odo_scale[n, k]
+            robot[i, R_EST + k] = state[i, k]  # the estimate starts at the true pose
+            robot[i, R_WHEEL + k] = state[i, 6 + k]  # and the encoders at the wheel angles
+        robot[i, R_TIME_LIMIT] = time_limit[n]
+        robot[i, R_ARRIVAL] = np.nan
+        ints[i, I_STEPS] = 0
+        ints[i, I_FIXES] = 0
+        ints[i, I_COLLISION] = 0
+        ints[i, I_DONE] = 0
+        for j in range(pending.shape[1]):
+            for k in range(3):
+                pending[i, j, k] = 0.0
+        for k in range(prev_action.shape[1]):
+            prev_action[i, k] = 0.0
+        for k in range(terms.shape[1]):
+            terms[i, k] = 0.0
         row = ints[i, I_ROW]
         refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, 0.0, 0.0)
         write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, counts, frames)

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from robotino_gym.envs import core
 from robotino_gym.envs.batch import BatchCore
 from robotino_gym.envs.config import EnvConfig
+from robotino_gym.envs.kernels import I_COLLISION, R_ARRIVAL, R_DEV, R_TRACKING
 from robotino_gym.envs.tasks import Episode
 
 #: Task pool used by default for batches larger than this (see ``task_pool``).
@@ -162,14 +163,15 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         The autoreset (same step) of both :meth:`step` and the SB3 adapter
         (:func:`robotino_gym.envs.sb3.make_sb3_vec_env`). Returns the observations with the new
         episodes' first where one ended, and the ended episodes' last observations and
-        reports (``None`` if none ended).
+        reports (``None`` if none ended). ``obs`` becomes the ended episodes' ``obs``: pass an
+        array nobody else writes to, as :meth:`advance` returns it.
         """
         done = terminated | truncated
         if not np.any(done):
             return obs, None
         ended = EndedEpisodes(
             mask=done,
-            obs=obs.copy(),
+            obs=obs,
             success=~np.isnan(self.core.arrival_time),
             metrics=self.core.episode_metrics(done),
         )
@@ -187,13 +189,11 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
     def _infos(self) -> dict[str, Any]:
         c = self.core
         every = np.ones(self.num_envs, dtype=bool)
-        pose = c.pose
-        diff = c.ref_pose[:, :2] - pose[:, :2]
         values = {
-            "tracking_error": np.hypot(diff[:, 0], diff[:, 1]),
-            "path_deviation": c.path_deviation.copy(),
-            "collision": c.collision.copy(),
-            "is_success": ~np.isnan(c.arrival_time),
+            "tracking_error": c.robot[:, R_TRACKING].copy(),
+            "path_deviation": c.robot[:, R_DEV].copy(),
+            "collision": c.ints[:, I_COLLISION] != 0,
+            "is_success": ~np.isnan(c.robot[:, R_ARRIVAL]),
         }
         infos: dict[str, Any] = {}
         for k, v in values.items():

@@ -230,7 +230,7 @@ def _motor_entries(plant) -> list[tuple[int | slice, Any]]:
 
 
 # --- plant step ----------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def plant_step(code, p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
     """One robot's plant step: row ``i`` of ``out`` ``(N, >= state_size)`` is row ``i`` of
     ``state`` ``(N, state_size)`` advanced by ``dt > 0``.
@@ -251,7 +251,7 @@ def plant_step(code, p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None
         _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _kinematic_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
     u, v, w = cu, cv, cw
     out[i, 0], out[i, 1], out[i, 2] = arc(state[i, 0], state[i, 1], state[i, 2], u, v, w, dt)
@@ -269,7 +269,7 @@ _N0, _N1, _N2, _N3 = (float(x) for x in _NODES)
 _W0, _W1, _W2, _W3 = (float(x) for x in _WEIGHTS)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
     # twist: exact zero-order hold; heading and encoders: closed form (see FirstOrderPlant)
     t_u, t_v, t_w = p[k, _T], p[k, _T + 1], p[k, _T + 2]
@@ -322,7 +322,7 @@ def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
     out[i, 8] = state[i, 8] + q3 * to_motor
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _first_order_constants(p, k, dt) -> None:
     """Fill row ``k``'s step constants (:data:`STEP_DT` ... :data:`NODE_DECAY`) for a one-panel
     step of ``dt``, with the operations of the general step (:func:`_gl_term`)."""

@@ -382,11 +382,13 @@ class BatchCore:
         """
         if self.ints[:, I_DONE].any():
             raise RuntimeError("step() on a finished episode; reset it first")
+        arrays = self._kernel_arrays(actions)
         if self.n >= kernels.PARALLEL_MIN:
             step_batch: Callable[..., None] = kernels.step_batch  # a compiled dispatcher
-            step_batch(*self._kernel_arrays(actions), self._out)
+            step_batch(*arrays, self._out)
         else:
-            kernels.step_robots(0, self.n, *self._kernel_arrays(actions), self._out)
+            step_robots: Callable[..., None] = kernels.step_robots
+            step_robots(0, self.n, *arrays, self._out)
         obs = self.frames.reshape(self.n, self.obs_dim).copy()
         out = self._out
         return obs, out[:, 0].copy(), out[:, 1] != 0, out[:, 2] != 0
@@ -407,7 +409,8 @@ class BatchCore:
         if self.ints[0, I_DONE]:
             raise RuntimeError("step() on a finished episode; reset it first")
         out = self._out
-        kernels.step_robots(0, 1, *self._kernel_arrays(action), out)
+        step_robots: Callable[..., None] = kernels.step_robots  # a compiled dispatcher
+        step_robots(0, 1, *self._kernel_arrays(action), out)
         return (
             self.frames[0].reshape(self.obs_dim).copy(),
             out.item(0),

@@ -303,51 +303,66 @@ class BatchCore:
                 raise ValueError("option 'track' is not available with a task pool")
             if not self._pool_filled:
                 self._fill_pool()
-        robot, ints, rows = self.robot, self.ints, self.rows
-        starts = np.zeros((idx.size, 3))
+        ints, rows = self.ints, self.rows
+        pool, start_noise = self.task_pool, cfg.start_noise
+        disturbed = self.randomised or d.odometry_scale_error > 0 or self.localisation is not None
+        new_rows = rows[idx]
+        offsets = np.zeros((idx.size, 3))
         odo_scale = np.ones((idx.size, 3))
         for n_i, i in enumerate(idx.tolist()):
             # per-robot draws, in a fixed order, from the robot's own generator
             rng = self.rngs[i]
-            if self.task_pool:
-                rows[i] = int(rng.integers(self.task_pool))
+            if pool:
+                new_rows[n_i] = rng.integers(pool)
             else:
                 self.tables.write(i, self._sample_task(i, rng, track))
             if self.mixing:
                 ints[i, I_CLEAN] = clean = bool(rng.random() < cfg.clean_fraction)
             else:
                 clean = bool(ints[i, I_CLEAN])
-            starts[n_i] = self.tables.ref[rows[i], 0, :3]
-            if cfg.start_noise > 0:
-                starts[n_i] += rng.normal(0.0, cfg.start_noise, 3)
-            if self.randomised:
-                plant = self.nominal_plant
-                if not clean:
-                    plant = randomise_plant(plant, rng, d.param_spread, d.battery_voltage)
-                self.plant_params[i] = plant_vector(plant)
-            if d.odometry_scale_error > 0:
-                e = d.odometry_scale_error
-                if not clean:
-                    odo_scale[n_i] = 1.0 + rng.uniform(-e, e, 3)
-            if self.localisation is not None and not clean:
-                limit = cfg.time_limit_factor * self.tables.duration[rows[i]]
-                fixes = math.ceil((limit + cfg.settle_time) * self.localisation.rate) + 2
-                if fixes > self.fix_noise.shape[1]:
-                    grown = np.zeros((self.n, fixes, 3))
-                    grown[:, : self.fix_noise.shape[1]] = self.fix_noise
-                    self.fix_noise = grown
-                self.fix_noise[i, :fixes] = rng.normal(0.0, 1.0, (fixes, 3)) * np.asarray(
-                    self.localisation.noise_std
-                )
+            if start_noise > 0:
+                offsets[n_i] = rng.normal(0.0, start_noise, 3)
+            if disturbed and not clean:
+                self._draw_disturbances(i, rng, int(new_rows[n_i]), odo_scale[n_i])
+            elif self.randomised:
+                self.plant_params[i] = plant_vector(self.nominal_plant)
         # every draw has succeeded: the new episodes replace the old ones
-        duration = self.tables.duration[rows[idx]]
+        rows[idx] = new_rows
+        starts = self.tables.ref[new_rows, 0, :3]
+        if start_noise > 0:
+            starts += offsets
+        duration = self.tables.duration[new_rows]
         t = self.tables
         kernels.reset_robots(
             idx, self.nominal_plant.initial_state(starts), odo_scale,
             cfg.time_limit_factor * duration + cfg.settle_time, self.icfg, self.cfg, self.state,
-            robot, ints, self.pending, self.prev_action, t.ref, t.coef, t.meta, t.counts,
+            self.robot, ints, self.pending, self.prev_action, t.ref, t.coef, t.meta, t.counts,
             self.frames, self.terms,
         )  # fmt: skip
+
+    def _draw_disturbances(
+        self, i: int, rng: np.random.Generator, row: int, odo_scale: NDArray[np.float64]
+    ) -> None:
+        """Robot ``i``'s disturbed episode on table row ``row``: randomised plant, odometry
+        calibration (into ``odo_scale``, its row of the reset's calibrations) and localisation
+        noise, drawn from ``rng`` in this order."""
+        d, cfg = self.disturbances, self.config
+        if self.randomised:
+            plant = randomise_plant(self.nominal_plant, rng, d.param_spread, d.battery_voltage)
+            self.plant_params[i] = plant_vector(plant)
+        if d.odometry_scale_error > 0:
+            e = d.odometry_scale_error
+            odo_scale[:] = 1.0 + rng.uniform(-e, e, 3)
+        if self.localisation is not None:
+            limit = cfg.time_limit_factor * self.tables.duration[row]
+            fixes = math.ceil((limit + cfg.settle_time) * self.localisation.rate) + 2
+            if fixes > self.fix_noise.shape[1]:
+                grown = np.zeros((self.n, fixes, 3))
+                grown[:, : self.fix_noise.shape[1]] = self.fix_noise
+                self.fix_noise = grown
+            self.fix_noise[i, :fixes] = rng.normal(0.0, 1.0, (fixes, 3)) * np.asarray(
+                self.localisation.noise_std
+            )
 
     def _sample_task(self, i: int, rng: np.random.Generator, track: Any) -> Episode:
         field = None

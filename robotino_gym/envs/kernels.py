@@ -1,11 +1,18 @@
 """The compiled per-step path of the Robotino environments: one robot's step as scalar Numba
 kernels, and the batch step as a parallel loop over robots.
 
-:func:`step_batch` advances every robot by one control period: action to plant input, plant
+:func:`step_robot` advances one robot by one control period: action to plant input, plant
 (:func:`robotino_gym.model.kernels.plant_step`), sensors, reference and path lookup, errors,
-termination, reward terms, metrics and the observation frame. The single environment calls it
-with one robot, the vector environment and the SB3 adapter with ``N``; robot ``i``'s numbers
-depend on robot ``i``'s arrays only, so a robot behaves the same alone and in any batch.
+termination, reward terms, metrics and the observation frame. :func:`step_robots` loops over a
+range of robots on the calling thread (the single environment, and batches below
+:data:`PARALLEL_MIN` robots), :func:`step_batch` over every robot on Numba's thread pool (the
+vector environment and the SB3 adapter from :data:`PARALLEL_MIN` robots on); robot ``i``'s
+numbers depend on robot ``i``'s arrays only, so a robot behaves the same alone and in any batch.
+
+The step's helpers are marked ``inline="always"``: Numba inlines them at its IR level, so the
+step compiles as one function instead of calls that each pass about 20 array structs per robot
+(1.5-1.9x faster, at about 1.4x the compile time). The motor plant's integrator stays a call:
+inlining it as well nearly doubled the compile time.
 
 The state is data: the arrays of :class:`robotino_gym.envs.batch.BatchCore` (plant state,
 :data:`ROBOT_FIELDS` columns, :data:`INT_FIELDS` columns, latency buffer, previous action,

@@ -32,6 +32,7 @@ from numba import njit, prange
 from robotino_gym.control.cascade import cascade_command
 from robotino_gym.field.geometry import box_distance
 from robotino_gym.metrics import N_SUMS, accumulate
+from robotino_gym.model import plants
 from robotino_gym.model.kernels import body_twist, plant_step, wrap
 from robotino_gym.model.odometry import dead_reckoning_step
 
@@ -83,6 +84,8 @@ R_ODO_SCALE, R_TWIST = ROBOT_FIELDS["odo_scale_1"], ROBOT_FIELDS["twist_u"]
 R_REF, R_VEL, R_PROGRESS = ROBOT_FIELDS["ref_x"], ROBOT_FIELDS["ref_vx"], ROBOT_FIELDS["progress"]
 R_ARRIVAL, R_TIME_LIMIT = ROBOT_FIELDS["arrival_time"], ROBOT_FIELDS["time_limit"]
 R_SUMS = ROBOT_FIELDS["sums"]
+# the plant state's pose, twist and wheel-angle columns (a three-vector by its first column)
+S_POSE, S_TWIST, S_WHEELS = plants.POSE.start, plants.TWIST.start, plants.WHEEL_ANGLES.start
 ROBOT_SIZE = R_SUMS + N_SUMS
 
 #: Columns of the per-robot integer state ``ints``: control steps since the reset, table row,
@@ -412,7 +415,7 @@ def write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, c
     if icfg[K_ODOMETRY]:
         ex, ey, ephi = robot[i, R_EST], robot[i, R_EST + 1], robot[i, R_EST + 2]
     else:
-        ex, ey, ephi = state[i, 0], state[i, 1], state[i, 2]
+        ex, ey, ephi = state[i, S_POSE], state[i, S_POSE + 1], state[i, S_POSE + 2]
     c, sn = math.cos(ephi), math.sin(ephi)
     inv_pos = 1.0 / cfg[C_MAX_DEV]
     inv_v = 1.0 / cfg[C_MAX_SPEED]
@@ -475,7 +478,7 @@ def refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, s_gu
     spacing, length = meta[row, M_SPACING], meta[row, M_LENGTH]
     n_path = counts[row, N_PATH]
     window = cfg[C_WINDOW]
-    px, py = state[i, 0], state[i, 1]
+    px, py = state[i, S_POSE], state[i, S_POSE + 1]
     s, d = project(coef, row, spacing, length, n_path, px, py, s_guess, window)
     robot[i, R_S_TRUE] = s
     robot[i, R_DEV] = d
@@ -515,7 +518,7 @@ def _plant_input(i, icfg, cfg, state, robot, actions):
     if icfg[K_ODOMETRY]:
         mx, my, mphi = robot[i, R_EST], robot[i, R_EST + 1], robot[i, R_EST + 2]
     else:
-        mx, my, mphi = state[i, 0], state[i, 1], state[i, 2]
+        mx, my, mphi = state[i, S_POSE], state[i, S_POSE + 1], state[i, S_POSE + 2]
     scale, v_max, w_max = cfg[C_RESIDUAL], cfg[C_MAX_SPEED], cfg[C_MAX_YAW]
     u, v, w = cascade_command(
         mx, my, mphi, robot[i, R_REF], robot[i, R_REF + 1], robot[i, R_REF + 2], vx, vy, vw,
@@ -531,22 +534,22 @@ def _sense(i, icfg, cfg, state, robot, ints, fix_noise, time, clean):
     localisation fixes (a clean robot sees its true pose and twist)."""
     if not icfg[K_ODOMETRY]:
         for k in range(3):
-            robot[i, R_TWIST + k] = state[i, 3 + k]
+            robot[i, R_TWIST + k] = state[i, S_TWIST + k]
         return
     dt = cfg[C_DT]
     x, y, phi, du, dv, dw = dead_reckoning_step(
         robot[i, R_EST], robot[i, R_EST + 1], robot[i, R_EST + 2],
         robot[i, R_WHEEL], robot[i, R_WHEEL + 1], robot[i, R_WHEEL + 2],
-        state[i, 6], state[i, 7], state[i, 8],
+        state[i, S_WHEELS], state[i, S_WHEELS + 1], state[i, S_WHEELS + 2],
         robot[i, R_ODO_SCALE], robot[i, R_ODO_SCALE + 1], robot[i, R_ODO_SCALE + 2],
         icfg[K_EXACT] != 0, cfg[C_RESOLUTION], cfg[C_PER_COUNT], cfg[C_WHEEL_DISTANCE],
     )  # fmt: skip
     for k in range(3):
-        robot[i, R_WHEEL + k] = state[i, 6 + k]
+        robot[i, R_WHEEL + k] = state[i, S_WHEELS + k]
     if clean:
         for k in range(3):
-            robot[i, R_TWIST + k] = state[i, 3 + k]
-            robot[i, R_EST + k] = state[i, k]
+            robot[i, R_TWIST + k] = state[i, S_TWIST + k]
+            robot[i, R_EST + k] = state[i, S_POSE + k]
         return
     robot[i, R_TWIST], robot[i, R_TWIST + 1], robot[i, R_TWIST + 2] = du / dt, dv / dt, dw / dt
     if icfg[K_LOCALISATION]:
@@ -554,9 +557,9 @@ def _sense(i, icfg, cfg, state, robot, ints, fix_noise, time, clean):
         if math.floor(time * rate + eps) != math.floor((time - dt) * rate + eps):
             n = min(ints[i, I_FIXES], fix_noise.shape[1] - 1)
             blend = cfg[C_FIX_BLEND]
-            x = x + blend * ((state[i, 0] + fix_noise[i, n, 0]) - x)
-            y = y + blend * ((state[i, 1] + fix_noise[i, n, 1]) - y)
-            phi = phi + blend * wrap((state[i, 2] + fix_noise[i, n, 2]) - phi)
+            x = x + blend * ((state[i, S_POSE] + fix_noise[i, n, 0]) - x)
+            y = y + blend * ((state[i, S_POSE + 1] + fix_noise[i, n, 1]) - y)
+            phi = phi + blend * wrap((state[i, S_POSE + 2] + fix_noise[i, n, 2]) - phi)
             ints[i, I_FIXES] += 1
     robot[i, R_EST], robot[i, R_EST + 1], robot[i, R_EST + 2] = x, y, phi
 
@@ -602,9 +605,9 @@ def step_robot(
             robot[i, R_S_EST])  # fmt: skip
 
     # errors, metrics, termination
-    x, y = state[i, 0], state[i, 1]
+    x, y = state[i, S_POSE], state[i, S_POSE + 1]
     tracking_error = robot[i, R_TRACKING]
-    heading_error = wrap(robot[i, R_REF + 2] - state[i, 2])
+    heading_error = wrap(robot[i, R_REF + 2] - state[i, S_POSE + 2])
     deviation = robot[i, R_DEV]
     accumulate(robot, i, R_SUMS, deviation, tracking_error, heading_error)
     radius = cfg[C_RADIUS]
@@ -618,7 +621,8 @@ def step_robot(
         ended = robot[i, R_S_TRUE] >= length - cfg[C_GOAL_TOL]
     tol, rest = cfg[C_GOAL_TOL], cfg[C_REST]
     at_goal = math.hypot(x - meta[row, M_GOAL_X], y - meta[row, M_GOAL_Y]) <= tol
-    at_rest = math.hypot(state[i, 3], state[i, 4]) <= rest and abs(state[i, 5]) <= 10.0 * rest
+    planar = math.hypot(state[i, S_TWIST], state[i, S_TWIST + 1])
+    at_rest = planar <= rest and abs(state[i, S_TWIST + 2]) <= 10.0 * rest
     arrived = ended and at_goal and at_rest
     failed = collision or deviated
     terminated = failed or arrived
@@ -635,7 +639,7 @@ def step_robot(
     if arrived or failed:
         steps_left = max(math.ceil((robot[i, R_TIME_LIMIT] - time) / dt - 1e-9), 0.0)
     if icfg[K_BOUNDED]:
-        u, v, w = state[i, 3], state[i, 4], state[i, 5]
+        u, v, w = state[i, S_TWIST], state[i, S_TWIST + 1], state[i, S_TWIST + 2]
         speed = math.sqrt((u**2 + v**2) / cfg[C_MAX_SPEED] ** 2 + (w / cfg[C_MAX_YAW]) ** 2)
         bonus = steps_left * cfg[C_STEP_MAX]
         bounded_terms(error, heading_error, speed, ended, change, delta, cfg[C_MAX_DEV],
@@ -726,8 +730,8 @@ def reset_robots(
             state[i, k] = initial[n, k]
         for k in range(3):
             robot[i, R_ODO_SCALE + k] = odo_scale[n, k]
-            robot[i, R_EST + k] = state[i, k]  # the estimate starts at the true pose
-            robot[i, R_WHEEL + k] = state[i, 6 + k]  # and the encoders at the wheel angles
+            robot[i, R_EST + k] = state[i, S_POSE + k]  # the estimate starts at the true pose
+            robot[i, R_WHEEL + k] = state[i, S_WHEELS + k]  # and the encoders at the wheel angles
         robot[i, R_TIME_LIMIT] = time_limit[n]
         robot[i, R_ARRIVAL] = np.nan
         ints[i, I_STEPS] = 0

@@ -201,8 +201,9 @@ class BatchCore:
         self.pending = np.zeros((n, d.latency_steps, 3))
         self.fix_noise = np.zeros((n, 1, 3))
         # the plant vector of each robot (its randomised parameters, drawn at reset)
+        self._nominal_vector = plant_vector(self.nominal_plant)
         self.plant_params = np.zeros((n, PLANT_VECTOR_SIZE))
-        self.plant_params[:] = plant_vector(self.nominal_plant)
+        self.plant_params[:] = self._nominal_vector
         # the frames of the last history + 1 steps, most recent first
         self.frames = np.zeros((n, self.config.history + 1, self.frame_dim), dtype=np.float32)
         self.terms = np.zeros((n, len(self.term_names)))
@@ -307,7 +308,7 @@ class BatchCore:
         pool, start_noise = self.task_pool, cfg.start_noise
         disturbed = self.randomised or d.odometry_scale_error > 0 or self.localisation is not None
         new_rows = rows[idx]
-        offsets = np.zeros((idx.size, 3))
+        offsets = np.zeros((idx.size, 3)) if start_noise > 0 else None
         odo_scale = np.ones((idx.size, 3))
         for n_i, i in enumerate(idx.tolist()):
             # per-robot draws, in a fixed order, from the robot's own generator
@@ -320,16 +321,16 @@ class BatchCore:
                 ints[i, I_CLEAN] = clean = bool(rng.random() < cfg.clean_fraction)
             else:
                 clean = bool(ints[i, I_CLEAN])
-            if start_noise > 0:
+            if offsets is not None:
                 offsets[n_i] = rng.normal(0.0, start_noise, 3)
             if disturbed and not clean:
                 self._draw_disturbances(i, rng, int(new_rows[n_i]), odo_scale[n_i])
             elif self.randomised:
-                self.plant_params[i] = plant_vector(self.nominal_plant)
+                self.plant_params[i] = self._nominal_vector
         # every draw has succeeded: the new episodes replace the old ones
         rows[idx] = new_rows
         starts = self.tables.ref[new_rows, 0, :3]
-        if start_noise > 0:
+        if offsets is not None:
             starts += offsets
         duration = self.tables.duration[new_rows]
         t = self.tables

@@ -230,6 +230,13 @@ N_BOUNDED_STEP = 5
 
 
 # --------------------------------------------------------------------------- table readers
+@njit(cache=True, error_model="numpy", inline="always")
+def norm(x: float, y: float) -> float:
+    """``sqrt(x**2 + y**2)``: :func:`math.hypot` without its guard against overflow, which
+    costs about a tenth of the step here and is not needed for lengths of metres."""
+    return math.sqrt(x * x + y * y)
+
+
 @njit(cache=True, error_model="numpy")
 def hermite(p0: float, m0: float, p1: float, m1: float, u: float, h: float) -> float:
     """Cubic Hermite interpolation of values ``p`` and slopes ``m`` at ``u`` in [0, 1]."""
@@ -323,7 +330,7 @@ def project(coef, row: int, spacing: float, length: float, n_path: int, px, py, 
         du = (s_new - s) / h
         s = s_new
     # the point at the last step's result, to first order in the last (tiny) correction
-    return s, math.hypot(vx + d1x * du - px, vy + d1y * du - py)
+    return s, norm(vx + d1x * du - px, vy + d1y * du - py)
 
 
 @njit(cache=True, error_model="numpy")
@@ -492,7 +499,7 @@ def refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, s_gu
     x, y, phi, vx, vy, w = reference_at(ref, row, counts[row, N_REF], cfg[C_DT], robot[i, R_TAU])
     robot[i, R_REF], robot[i, R_REF + 1], robot[i, R_REF + 2] = x, y, phi
     robot[i, R_VEL], robot[i, R_VEL + 1], robot[i, R_VEL + 2] = vx, vy, w
-    robot[i, R_TRACKING] = math.hypot(x - px, y - py)
+    robot[i, R_TRACKING] = norm(x - px, y - py)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -620,8 +627,8 @@ def step_robot(
     else:
         ended = robot[i, R_S_TRUE] >= length - cfg[C_GOAL_TOL]
     tol, rest = cfg[C_GOAL_TOL], cfg[C_REST]
-    at_goal = math.hypot(x - meta[row, M_GOAL_X], y - meta[row, M_GOAL_Y]) <= tol
-    planar = math.hypot(state[i, S_TWIST], state[i, S_TWIST + 1])
+    at_goal = norm(x - meta[row, M_GOAL_X], y - meta[row, M_GOAL_Y]) <= tol
+    planar = norm(state[i, S_TWIST], state[i, S_TWIST + 1])
     at_rest = planar <= rest and abs(state[i, S_TWIST + 2]) <= 10.0 * rest
     arrived = ended and at_goal and at_rest
     failed = collision or deviated

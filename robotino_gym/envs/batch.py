@@ -129,6 +129,10 @@ class BatchCore:
         self.randomised = d.param_spread > 0 or d.battery_voltage is not None
         # whether episodes are drawn clean or disturbed (nothing to mix without disturbances)
         self.mixing = config.clean_fraction > 0 and d != NONE
+        # whether a disturbed episode draws anything at reset
+        self.draws_disturbances = (
+            self.randomised or d.odometry_scale_error > 0 or self.localisation is not None
+        )
         n_boxes = len(self.tasks.field.obstacles)
         # fresh tasks: one table row per robot; a pool: one row per task, shared by robots
         self.tables = EpisodeTables(self.task_pool or n, config.dt, n_boxes)
@@ -298,7 +302,7 @@ class BatchCore:
         idx = np.flatnonzero(mask)
         if idx.size == 0:
             return
-        cfg, d = self.config, self.disturbances
+        cfg = self.config
         if self.task_pool:
             if track is not None:
                 raise ValueError("option 'track' is not available with a task pool")
@@ -306,7 +310,6 @@ class BatchCore:
                 self._fill_pool()
         ints, rows = self.ints, self.rows
         pool, start_noise = self.task_pool, cfg.start_noise
-        disturbed = self.randomised or d.odometry_scale_error > 0 or self.localisation is not None
         new_rows = rows[idx]
         offsets = np.zeros((idx.size, 3)) if start_noise > 0 else None
         odo_scale = np.ones((idx.size, 3))
@@ -323,7 +326,7 @@ class BatchCore:
                 clean = bool(ints[i, I_CLEAN])
             if offsets is not None:
                 offsets[n_i] = rng.normal(0.0, start_noise, 3)
-            if disturbed and not clean:
+            if self.draws_disturbances and not clean:
                 self._draw_disturbances(i, rng, int(new_rows[n_i]), odo_scale[n_i])
             elif self.randomised:
                 self.plant_params[i] = self._nominal_vector

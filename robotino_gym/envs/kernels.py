@@ -233,7 +233,7 @@ N_BOUNDED_STEP = 5
 @njit(cache=True, error_model="numpy", inline="always")
 def norm(x: float, y: float) -> float:
     """``sqrt(x**2 + y**2)``: :func:`math.hypot` without its guard against overflow, which
-    costs about a tenth of the step here and is not needed for lengths of metres."""
+    lengths of metres do not need and which is slow in glibc."""
     return math.sqrt(x * x + y * y)
 
 
@@ -299,8 +299,8 @@ def path_at(coef, row: int, spacing: float, length: float, n_path: int, s: float
     x, tx = _cubic(coef, row, j, 0, u)
     y, ty = _cubic(coef, row, j, 1, u)
     phi, _ = _cubic(coef, row, j, 2, u)
-    norm = math.sqrt(tx * tx + ty * ty)
-    return x, y, phi, tx / norm, ty / norm
+    speed = norm(tx, ty)
+    return x, y, phi, tx / speed, ty / speed
 
 
 @njit(cache=True, error_model="numpy", inline="always")

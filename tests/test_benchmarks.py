@@ -205,3 +205,22 @@ def test_full_soak():
     )
     assert done.returncode == 0, done.stdout + done.stderr
     assert "PASS" in done.stdout
+
+
+def test_kernel_benchmark_times_the_step_and_its_kernel():
+    from benchmarks import kernel
+
+    args = ["--num-envs", "16", "--threads", "1,64", "--repeats", "2", "--seconds", "0.05"]
+    rows = kernel.main(args)
+    assert [r["threads"] for r in rows] == [1]  # more threads than the machine's are left out
+    (row,) = rows
+    assert _is_number(row["env_steps_per_s"]) and row["env_steps_per_s"] > 0
+    # the kernel alone is part of the step, so it runs at least as fast
+    assert row["kernel_steps_per_s"] >= row["env_steps_per_s"]
+    # the timing wrappers are gone again: the kernels are Numba's dispatchers
+    from numba.core.dispatcher import Dispatcher
+
+    assert isinstance(kernel.kernels.step_robots, Dispatcher)
+    assert isinstance(kernel.kernels.step_batch, Dispatcher)
+    with pytest.raises(SystemExit, match="--num-envs"):
+        kernel.parse_args(["--num-envs", "0"])

@@ -13,6 +13,7 @@ from scipy.interpolate import CubicSpline
 from scipy.optimize import minimize_scalar
 
 from robotino_gym.trajectory import SplinePath
+from robotino_gym.trajectory.spline import natural_index_spline
 
 # The example tracks of robotino_gym/field/data/examples.json [m].
 EXAMPLES = {
@@ -443,3 +444,31 @@ def test_reversal_whose_stop_falls_on_a_table_sample_is_a_cusp():
     # speed of 1e-161 rather than 0 (found by the property test above)
     with pytest.raises(ValueError, match="cusp"):
         SplinePath(np.array([[4.50752287e-161, 0.0], [0.0, 1.0], [0.0, 0.0]]))
+
+
+@pytest.mark.parametrize("points", [2, 3, 4, 7, 30])
+def test_index_spline_is_scipys_natural_cubic_spline_bit_for_bit(points):
+    # natural_index_spline solves the banded system itself (no input checks): the oracle is
+    # scipy's CubicSpline on the same waypoints, coefficients and values equal exactly
+    rng = np.random.default_rng(points)
+    for scale in (1e-3, 1.0, 40.0):
+        wp = np.cumsum(rng.normal(0.0, scale, (points, 2)), axis=0)
+        ours, oracle = natural_index_spline(wp), index_spline(wp)
+        assert np.array_equal(ours.c, oracle.c)
+        assert np.array_equal(ours.x, oracle.x)
+        k = np.linspace(-0.5, points - 0.5, 101)  # extrapolates past both ends like CubicSpline
+        for nu in (0, 1, 2):
+            assert np.array_equal(ours(k, nu), oracle(k, nu))
+
+
+@pytest.mark.parametrize("reparam", ["exact", "thesis"])
+def test_frame_equals_the_single_evaluations(reparam):
+    path = SplinePath(np.array([[0.0, 0.0], [1.0, 0.4], [1.2, 1.5], [0.3, 2.0]]), reparam)
+    s = np.linspace(-0.1, path.length + 0.1, 57).reshape(3, 19)
+    frame = path.frame(s)
+    assert np.array_equal(frame.position, path.position(s))
+    assert np.array_equal(frame.tangent, path.tangent(s))
+    assert np.array_equal(frame.heading, path.heading(s))
+    assert np.array_equal(frame.heading_rate, path.heading_rate(s))
+    with pytest.raises(ValueError, match="finite"):
+        path.frame([0.0, np.nan])

@@ -113,10 +113,11 @@ class EpisodeTables:
         self.ref[row, k:, :3] = sample.pose[-1]
         self.ref[row, k:, 3:] = 0.0
         self.n_ref[row] = k
-        self.path[row, :m, :2] = path.position(s)
-        self.path[row, :m, 2:4] = path.tangent(s)
-        self.path[row, :m, 4] = path.heading(s)
-        self.path[row, :m, 5] = path.heading_rate(s)
+        frame = path.frame(s)
+        self.path[row, :m, :2] = frame.position
+        self.path[row, :m, 2:4] = frame.tangent
+        self.path[row, :m, 4] = frame.heading
+        self.path[row, :m, 5] = frame.heading_rate
         self.path[row, m:] = self.path[row, m - 1]
         self.path[row, m:, 2:4] = 0.0
         self.path[row, m:, 5] = 0.0

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robotino_gym.trajectory.profiles import VelocityProfile, _positive
-from robotino_gym.trajectory.spline import SplinePath
+from robotino_gym.trajectory.spline import PathFrame, SplinePath
 
 __all__ = ["ReferenceTrajectory", "TrajectorySample"]
 
@@ -82,20 +82,21 @@ class ReferenceTrajectory:
 
     def pose(self, t: ArrayLike) -> NDArray:
         """Reference pose (x, y, phi) at t, shape t.shape + (3,) [m, m, rad] (3.49-3.53)."""
-        return self._pose_at(self._profile.s(t))
+        return self._pose_of(self._path.frame(self._profile.s(t)))
 
     def velocity(self, t: ArrayLike) -> NDArray:
         """World-frame feed-forward (x_dot, y_dot, phi_dot), shape t.shape + (3,) (4.8-4.10)."""
-        return self._velocity_at(self._profile.s(t), self._profile.v(t))
+        return self._feed_forward(self._path.frame(self._profile.s(t)), self._profile.v(t))
 
-    def _pose_at(self, s: NDArray) -> NDArray:
-        xy = self._path.position(s)
-        return np.concatenate([xy, self._path.heading(s)[..., None]], axis=-1)
+    @staticmethod
+    def _pose_of(frame: PathFrame) -> NDArray:
+        return np.concatenate([frame.position, frame.heading[..., None]], axis=-1)
 
-    def _velocity_at(self, s: NDArray, s_dot: NDArray) -> NDArray:
+    @staticmethod
+    def _feed_forward(frame: PathFrame, s_dot: NDArray) -> NDArray:
         s_dot = s_dot[..., None]
-        xy_dot = s_dot * self._path.tangent(s)  # (4.8), (4.9)
-        phi_dot = s_dot * self._path.heading_rate(s)[..., None]  # (4.10), SPEC erratum
+        xy_dot = s_dot * frame.tangent  # (4.8), (4.9)
+        phi_dot = s_dot * frame.heading_rate[..., None]  # (4.10), SPEC erratum
         return np.concatenate([xy_dot, phi_dot], axis=-1)
 
     def sample(self, dt: float) -> TrajectorySample:
@@ -113,11 +114,12 @@ class ReferenceTrajectory:
         t = np.arange(count) * step
         s = self._profile.s(t)
         s_dot = self._profile.v(t)
+        frame = self._path.frame(s)
         return TrajectorySample(
             t=t,
             s=s,
             s_dot=s_dot,
             s_ddot=self._profile.a(t),
-            pose=self._pose_at(s),
-            velocity=self._velocity_at(s, s_dot),
+            pose=self._pose_of(frame),
+            velocity=self._feed_forward(frame, s_dot),
         )

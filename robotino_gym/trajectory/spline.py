@@ -24,13 +24,14 @@ is the goal, one before the start is the start. NaN or inf arc lengths raise Val
 from __future__ import annotations
 
 import functools
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline, PPoly
+from scipy.linalg import solve_banded
 
-__all__ = ["SplinePath"]
+__all__ = ["PathFrame", "SplinePath"]
 
 Reparam = Literal["exact", "thesis"]
 
@@ -114,7 +115,7 @@ def _validate_waypoints(waypoints: ArrayLike) -> NDArray:
     return wp
 
 
-def natural_index_spline(waypoints: NDArray[np.float64]) -> CubicSpline:
+def natural_index_spline(waypoints: NDArray[np.float64]) -> PPoly:
     """The natural cubic spline through ``waypoints`` ``(n + 1, 2)`` over the index ``k = 0 ...
     n`` (3.23)-(3.26), shared by the planner's checks and :class:`SplinePath`: a task's final
     waypoints are checked, then fitted, so the last few splines are kept (the same object for
@@ -124,9 +125,36 @@ def natural_index_spline(waypoints: NDArray[np.float64]) -> CubicSpline:
 
 
 @functools.lru_cache(maxsize=8)
-def _index_spline(data: bytes, shape: tuple[int, ...]) -> CubicSpline:
+def _index_spline(data: bytes, shape: tuple[int, ...]) -> PPoly:
+    """``CubicSpline(arange(n + 1), wp, axis=0, bc_type="natural")``, the same coefficients
+    bit for bit, without its input checks (a fifth of a reset's time): on unit knot spacing
+    the end slopes' rows of the banded system are (2, 1) and (1, 2), the inner rows (1, 4, 1),
+    and the cubic on each piece follows from the end values and slopes."""
     wp = np.frombuffer(data, dtype=float).reshape(shape)
-    return CubicSpline(np.arange(shape[0] * 1.0), wp, axis=0, bc_type="natural")
+    slope = np.diff(wp, axis=0)
+    bands = np.empty((3, shape[0]))
+    bands[0], bands[1], bands[2] = 1.0, 4.0, 1.0
+    bands[1, 0] = bands[1, -1] = 2.0
+    rhs = np.empty(shape)
+    rhs[1:-1] = 3.0 * (slope[:-1] + slope[1:])
+    rhs[0], rhs[-1] = 3.0 * slope[0], 3.0 * slope[-1]
+    d = solve_banded((1, 1), bands, rhs, overwrite_ab=True, overwrite_b=True, check_finite=False)
+    t = d[:-1] + d[1:] - 2.0 * slope
+    c = np.stack([t, slope - d[:-1] - t, d[:-1], wp[:-1]])
+    return PPoly.construct_fast(c, np.arange(shape[0], dtype=float))
+
+
+class PathFrame(NamedTuple):
+    """The path at arc lengths ``s``: :meth:`SplinePath.frame`'s result."""
+
+    position: NDArray
+    """Points r(s), shape s.shape + (2,) [m]."""
+    tangent: NDArray
+    """Tangents dr/ds, shape s.shape + (2,) (unit vectors for ``reparam="exact"``)."""
+    heading: NDArray
+    """Tangent directions, shape s.shape [rad], continuous along s."""
+    heading_rate: NDArray
+    """d(heading)/ds, shape s.shape [rad/m]."""
 
 
 class SplinePath:
@@ -348,9 +376,7 @@ class SplinePath:
     def tangent(self, s: ArrayLike) -> NDArray:
         """Tangent dr/ds, shape s.shape + (2,); a unit vector for ``reparam="exact"``."""
         _, r1, _ = self._native(self._clamp(s))
-        if self._reparam == "thesis":
-            return r1
-        return r1 / _norm(r1)[..., None]
+        return self._tangent_of(r1)
 
     def heading(self, s: ArrayLike) -> NDArray:
         """Tangent direction atan2(dy/ds, dx/ds) (3.53) [rad], continuous along s.
@@ -359,10 +385,8 @@ class SplinePath:
         twice ends near heading(0) + 4 pi.
         """
         s = self._clamp(s)
-        _, r1, _ = self._native(s)  # along the tangent, also for "exact" (dk/ds > 0)
-        raw = np.arctan2(r1[..., 1], r1[..., 0])
-        ref = np.interp(s, self._s_tab, self._heading_tab)
-        return raw + 2.0 * np.pi * np.round((ref - raw) / (2.0 * np.pi))
+        _, r1, _ = self._native(s)
+        return self._heading_of(s, r1)
 
     def curvature(self, s: ArrayLike) -> NDArray:
         """Signed curvature kappa = (x'y'' - y'x'')/|r'|^3 [1/m], positive turning left."""
@@ -376,6 +400,31 @@ class SplinePath:
         curvature for ``reparam="exact"``; for ``"thesis"`` it differs by the factor |r'(s)|.
         """
         _, r1, r2 = self._native(self._clamp(s))
+        return self._heading_rate_of(r1, r2)
+
+    def frame(self, s: ArrayLike) -> PathFrame:
+        """Position, tangent, heading and heading rate at ``s`` from one evaluation of the
+        spline: the values of :meth:`position`, :meth:`tangent`, :meth:`heading` and
+        :meth:`heading_rate`, for sampling all four on one grid."""
+        s = self._clamp(s)
+        r, r1, r2 = self._native(s)
+        return PathFrame(
+            r, self._tangent_of(r1), self._heading_of(s, r1), self._heading_rate_of(r1, r2)
+        )
+
+    # the formulas shared by the methods above, from the derivatives w.r.t. the spline's own
+    # parameter (:meth:`_native`)
+    def _tangent_of(self, r1: NDArray) -> NDArray:
+        if self._reparam == "thesis":
+            return r1
+        return r1 / _norm(r1)[..., None]
+
+    def _heading_of(self, s: NDArray, r1: NDArray) -> NDArray:
+        raw = np.arctan2(r1[..., 1], r1[..., 0])  # along the tangent, also for "exact"
+        ref = np.interp(s, self._s_tab, self._heading_tab)
+        return raw + 2.0 * np.pi * np.round((ref - raw) / (2.0 * np.pi))
+
+    def _heading_rate_of(self, r1: NDArray, r2: NDArray) -> NDArray:
         if self._reparam == "exact":  # |dr/ds| = 1: the curvature
             return _cross(r1, r2) / _norm(r1) ** 3
         return _cross(r1, r2) / (r1[..., 0] ** 2 + r1[..., 1] ** 2)

@@ -126,7 +126,7 @@ class EpisodeTables:
         self.coef[row] = _power_form(self.path[row], self.spacing[row], self.coef.shape[1])
         self.length[row] = path.length
         self.duration[row] = reference.duration
-        self.goal[row] = path.position(path.length)
+        self.goal[row] = frame.position[-1]  # s[-1] is the length
         boxes: Boxes = field.boxes
         self.boxes[row, :, kernels.B_CX : kernels.B_CY + 1] = boxes.centers
         self.boxes[row, :, kernels.B_HX : kernels.B_HY + 1] = boxes.half

@@ -287,7 +287,8 @@ class LLSFField(_FieldQueries):
 
     @property
     def locations(self) -> dict[str, Location]:
-        """Robot poses of transport tasks: name -> ``Location(x, y, heading)``.
+        """Robot poses of transport tasks: name -> ``Location(x, y, heading)`` (a new dict at
+        each call, of the poses computed once per field).
 
         - Every unit (M1..M10, R1, R2, T, D1..D3): on its facing axis at
           :data:`APPROACH_DISTANCE` from its centre (midway to the wall where that is closer),
@@ -296,6 +297,10 @@ class LLSFField(_FieldQueries):
         - ``insertion_1``, ``insertion_2``: centred in x, 0.3 m below the top wall (the robot
           overlaps the factory line by 0.1 m), heading -y into the field.
         """
+        return dict(self._locations)
+
+    @cached_property
+    def _locations(self) -> tuple[tuple[str, Location], ...]:
         out: dict[str, Location] = {}
         half_depth = 0.5 * MACHINE_SIZE[0]
         for ob in self.obstacles:
@@ -316,4 +321,4 @@ class LLSFField(_FieldQueries):
         for name in ("insertion_1", "insertion_2"):
             zone = self.zones[name]
             out[name] = Location(zone.center[0], self.side - 0.30, -0.5 * math.pi)
-        return out
+        return tuple(out.items())

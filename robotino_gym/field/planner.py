@@ -38,6 +38,7 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
+from scipy.sparse import csr_array
 from scipy.sparse.csgraph import shortest_path
 
 from robotino_gym.field.geometry import Boxes, Obstacle, segment_box_gap
@@ -189,8 +190,10 @@ def _graph(side: float, obstacles: tuple[Obstacle, ...], inflate: float) -> _Gra
     i, j = np.triu_indices(len(nodes), k=1)
     visible = _clear_of_boxes(nodes[i], nodes[j], boxes, inflate)
     i, j = i[visible], j[visible]
-    weights = np.zeros((len(nodes), len(nodes)))
-    weights[i, j] = np.linalg.norm(nodes[i] - nodes[j], axis=-1)
+    # the edges as a sparse matrix: csgraph checks a dense one through masked arrays, which
+    # costs more than the search
+    lengths = np.linalg.norm(nodes[i] - nodes[j], axis=-1)
+    weights = csr_array((lengths, (i, j)), shape=(len(nodes), len(nodes)))
     dist, pred = shortest_path(weights, method="D", directed=False, return_predecessors=True)
     for a in (nodes, dist, pred):
         a.setflags(write=False)

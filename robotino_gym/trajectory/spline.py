@@ -29,7 +29,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline, PPoly
-from scipy.linalg import solve_banded
+from scipy.linalg.lapack import dgtsv
 
 __all__ = ["PathFrame", "SplinePath"]
 
@@ -127,18 +127,22 @@ def natural_index_spline(waypoints: NDArray[np.float64]) -> PPoly:
 @functools.lru_cache(maxsize=8)
 def _index_spline(data: bytes, shape: tuple[int, ...]) -> PPoly:
     """``CubicSpline(arange(n + 1), wp, axis=0, bc_type="natural")``, the same coefficients
-    bit for bit, without its input checks (a fifth of a reset's time): on unit knot spacing
-    the end slopes' rows of the banded system are (2, 1) and (1, 2), the inner rows (1, 4, 1),
-    and the cubic on each piece follows from the end values and slopes."""
+    bit for bit, without its input checks (a fifth of a reset's time). The slopes at the
+    knots solve CubicSpline's tridiagonal system with LAPACK's ``gtsv``, as its
+    ``solve_banded`` does: on unit knot spacing the end rows are (2, 1) and (1, 2), the inner
+    rows (1, 4, 1). The cubic on each piece follows from the end values and slopes."""
     wp = np.frombuffer(data, dtype=float).reshape(shape)
     slope = np.diff(wp, axis=0)
-    bands = np.empty((3, shape[0]))
-    bands[0], bands[1], bands[2] = 1.0, 4.0, 1.0
-    bands[1, 0] = bands[1, -1] = 2.0
+    n = shape[0]
+    diagonal = np.full(n, 4.0)
+    diagonal[0] = diagonal[-1] = 2.0
     rhs = np.empty(shape)
     rhs[1:-1] = 3.0 * (slope[:-1] + slope[1:])
     rhs[0], rhs[-1] = 3.0 * slope[0], 3.0 * slope[-1]
-    d = solve_banded((1, 1), bands, rhs, overwrite_ab=True, overwrite_b=True, check_finite=False)
+    off = np.ones(n - 1)
+    *_, d, info = dgtsv(off, diagonal, off.copy(), rhs, 1, 1, 1, 1)
+    if info != 0:  # the matrix is diagonally dominant: never singular
+        raise np.linalg.LinAlgError(f"LAPACK gtsv failed with info = {info}")
     t = d[:-1] + d[1:] - 2.0 * slope
     c = np.stack([t, slope - d[:-1] - t, d[:-1], wp[:-1]])
     return PPoly.construct_fast(c, np.arange(shape[0], dtype=float))

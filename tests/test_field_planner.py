@@ -261,3 +261,35 @@ def test_benchmark_script_smoke():
     ).stdout
     medians = [float(m) for m in re.findall(r"median ([0-9.]+) ms", out)]
     assert len(medians) == 2 and 0.0 < medians[0] <= medians[1] < 100.0, out
+
+
+def _grade_oracle(wp):
+    # the grading rule in NumPy, round by round: halve each segment longer than CHORD_RATIO
+    # times a neighbouring one
+    from robotino_gym.field.planner import CHORD_RATIO
+
+    for _ in range(64):
+        chord = np.linalg.norm(np.diff(wp, axis=0), axis=-1)
+        neighbour = np.minimum(np.append(np.inf, chord[:-1]), np.append(chord[1:], np.inf))
+        long = np.flatnonzero(chord > CHORD_RATIO * neighbour)
+        if not long.size:
+            return wp
+        wp = np.insert(wp, long + 1, 0.5 * (wp[long] + wp[long + 1]), axis=0)
+    return wp
+
+
+def test_grading_matches_its_numpy_statement_bit_for_bit():
+    from robotino_gym.field.planner import CHORD_RATIO, _grade
+
+    rng = np.random.default_rng(5)
+    graded = 0
+    for _ in range(500):
+        m = int(rng.integers(2, 12))
+        wp = np.cumsum(rng.normal(size=(m, 2)) * rng.uniform(0.01, 3.0, (m, 1)), axis=0)
+        ours = _grade(wp)
+        assert np.array_equal(ours, _grade_oracle(wp))
+        chord = np.linalg.norm(np.diff(ours, axis=0), axis=-1)
+        assert np.all(chord[1:] <= CHORD_RATIO * chord[:-1] * (1 + 1e-12))
+        assert np.all(chord[:-1] <= CHORD_RATIO * chord[1:] * (1 + 1e-12))
+        graded += len(ours) > m
+    assert graded > 300  # most random polylines need grading

@@ -31,6 +31,7 @@ spline ``SplinePath`` then builds on, without its arc-length table).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -296,16 +297,27 @@ def _grade(wp: NDArray[np.float64]) -> NDArray[np.float64]:
 
     Over the waypoint index the spline moves one piece per unit of k whatever its length, so a
     short piece between long ones makes it brake, overshoot or even turn back (a cusp). The
-    inserted points lie on the polyline.
+    inserted points lie on the polyline. (On Python floats: a polyline has a few dozen points
+    at most, and the rounds are sequential.)
     """
+    points: list[list[float]] = wp.tolist()
     for _ in range(64):
-        chord = np.linalg.norm(np.diff(wp, axis=0), axis=-1)
-        neighbour = np.minimum(np.append(np.inf, chord[:-1]), np.append(chord[1:], np.inf))
-        long = np.flatnonzero(chord > CHORD_RATIO * neighbour)
-        if not long.size:
+        chord = [
+            math.sqrt((b[0] - a[0]) * (b[0] - a[0]) + (b[1] - a[1]) * (b[1] - a[1]))
+            for a, b in itertools.pairwise(points)
+        ]
+        around = [math.inf, *chord, math.inf]
+        long = {i for i, c in enumerate(chord) if c > CHORD_RATIO * min(around[i], around[i + 2])}
+        if not long:
             break
-        wp = np.insert(wp, long + 1, 0.5 * (wp[long] + wp[long + 1]), axis=0)
-    return wp
+        graded = []
+        for i, a in enumerate(points):
+            graded.append(a)
+            if i in long:
+                b = points[i + 1]
+                graded.append([0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])])
+        points = graded
+    return np.array(points)
 
 
 def _spline_faults(

@@ -208,6 +208,9 @@ class BatchCore:
         self._nominal_vector = plant_vector(self.nominal_plant)
         self.plant_params = np.zeros((n, PLANT_VECTOR_SIZE))
         self.plant_params[:] = self._nominal_vector
+        # the plant at rest at the origin: a new episode's state with its start pose put in
+        # (the rest of a plant's initial state does not depend on the pose)
+        self._rest_state = self.nominal_plant.initial_state(np.zeros(3))
         # the frames of the last history + 1 steps, most recent first
         self.frames = np.zeros((n, self.config.history + 1, self.frame_dim), dtype=np.float32)
         self.terms = np.zeros((n, len(self.term_names)))
@@ -336,9 +339,11 @@ class BatchCore:
         if offsets is not None:
             starts += offsets
         duration = self.tables.duration[new_rows]
+        initial = np.repeat(self._rest_state[None], idx.size, axis=0)
+        initial[:, POSE] = starts
         t = self.tables
         kernels.reset_robots(
-            idx, self.nominal_plant.initial_state(starts), odo_scale,
+            idx, initial, odo_scale,
             cfg.time_limit_factor * duration + cfg.settle_time, self.icfg, self.cfg, self.state,
             self.robot, ints, self.pending, self.prev_action, t.ref, t.coef, t.meta, t.counts,
             self.frames, self.terms,
@@ -467,11 +472,9 @@ class BatchCore:
         )
         if mask is None:
             return metrics
-        full = {}
-        for key, value in metrics.items():
-            full[key] = np.zeros(self.n)
-            full[key][idx] = value
-        return full
+        full = np.zeros((len(metrics), self.n))
+        full[:, idx] = list(metrics.values())
+        return dict(zip(metrics, full, strict=True))
 
     def info(self, i: int) -> dict[str, Any]:
         """The ``info`` dict of robot ``i`` (single-env style).

@@ -189,3 +189,22 @@ def test_parallel_batch_equals_each_robot_stepped_alone(plant):
             break
     for name in per_robot:
         np.testing.assert_array_equal(alone[name], getattr(core, name), err_msg=name)
+
+
+def test_prefetch_hint_compiles_to_llvm_prefetch_and_reads_nothing_wrong():
+    """The batch step prefetches the next robots' table lines (``kernels.prefetch``): the hint
+    compiles to ``llvm.prefetch`` for any array rank and changes no value (the batch above
+    equals each robot stepped alone, which prefetches nothing)."""
+    from numba import njit
+
+    from robotino_gym.envs import kernels
+
+    @njit
+    def touch(ref, coef, row, j):
+        kernels.prefetch(ref, (row, j, 0))
+        kernels.prefetch(coef, (row, j, 3, 2))
+        return ref[row, j, 0] + coef[row, j, 3, 2]
+
+    ref, coef = np.arange(60.0).reshape(2, 5, 6), np.arange(120.0).reshape(2, 5, 4, 3)
+    assert touch(ref, coef, 1, 4) == ref[1, 4, 0] + coef[1, 4, 3, 2]
+    assert "llvm.prefetch" in touch.inspect_llvm(touch.signatures[0])

@@ -12,7 +12,9 @@ numbers depend on robot ``i``'s arrays only, so a robot behaves the same alone a
 The step's helpers are marked ``inline="always"``: Numba inlines them at its IR level, so the
 step compiles as one function instead of calls that each pass about 20 array structs per robot
 (1.5-1.9x faster, at about 1.4x the compile time). The motor plant's integrator stays a call:
-inlining it as well nearly doubled the compile time.
+inlining it as well nearly doubled the compile time. The robot loops prefetch the table lines
+of the robot :data:`PREFETCH_AHEAD` places ahead (:func:`prefetch_tables`), a hint that
+changes no value.
 
 The state is data: the arrays of :class:`robotino_gym.envs.batch.BatchCore` (plant state,
 :data:`ROBOT_FIELDS` columns, :data:`INT_FIELDS` columns, latency buffer, previous action,
@@ -25,9 +27,14 @@ and two configuration vectors, ``icfg`` (integer codes, :data:`ICFG`) and ``cfg`
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import config, njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from robotino_gym.control.cascade import cascade_command
 from robotino_gym.field.geometry import box_distance
@@ -680,6 +687,74 @@ def step_robot(
     return reward, terminated, truncated
 
 
+# --------------------------------------------------------------------------- prefetching
+@intrinsic
+def _prefetch(typingctx, array, index):
+    """Hint the CPU to load the cache line of ``array[index]`` (``index`` a tuple, one entry
+    per dimension, in range): LLVM's ``llvm.prefetch``, a read into all cache levels."""
+    if not (isinstance(array, types.Array) and isinstance(index, (types.UniTuple, types.Tuple))):
+        return None
+    if len(index) != array.ndim or not all(isinstance(t, types.Integer) for t in index.types):
+        return None
+
+    def codegen(context, builder, signature, args):
+        array_type, index_type = signature.args
+        ary = context.make_array(array_type)(context, builder, args[0])
+        indices = [
+            context.cast(builder, v, t, types.intp)
+            for v, t in zip(cgutils.unpack_tuple(builder, args[1]), index_type.types, strict=True)
+        ]
+        pointer = cgutils.get_item_pointer(
+            context, builder, array_type, ary, indices, wraparound=False
+        )
+        byte = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        function = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [byte, i32, i32, i32]),
+            "llvm.prefetch.p0",
+        )  # fmt: skip
+        # read (0), keep in every cache level (3), data cache (1)
+        builder.call(function, [builder.bitcast(pointer, byte), i32(0), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return types.void(array, index), codegen
+
+
+def _no_prefetch(array, index) -> None:
+    """The prefetch hint under ``NUMBA_DISABLE_JIT=1``, where intrinsics do not run: nothing."""
+
+
+prefetch: Callable[[Any, tuple[int, ...]], None] = (
+    _no_prefetch if config.DISABLE_JIT else _prefetch  # type: ignore[attr-defined, assignment]
+)
+
+#: Robots ahead of the one being stepped whose table lines are prefetched: a robot's step
+#: reads about a dozen scattered lines of its episode's tables (reference samples at its time
+#: and preview times, the path's cubic at its arc length), which a batch's task pool keeps
+#: out of the last-level cache; fetched one robot early they arrive while the step computes.
+PREFETCH_AHEAD = 2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def prefetch_tables(i, icfg, cfg, robot, ints, ref, coef, meta, counts) -> None:
+    """Prefetch the table lines robot ``i``'s next step reads (a hint: no value changes)."""
+    row = ints[i, I_ROW]
+    dt = cfg[C_DT]
+    n_ref, n_path = counts[row, N_REF], counts[row, N_PATH]
+    tau = robot[i, R_TAU] + dt
+    tracking = icfg[K_KIND] == TRACKING
+    for k in range(icfg[K_PREVIEW] + 1 if tracking else 1):
+        j = min(max(int((tau + cfg[C_PREVIEW_TIME] * k) / dt), 0), n_ref - 1)
+        prefetch(ref, (row, j, 0))
+        prefetch(ref, (row, min(j + 1, n_ref - 1), 5))
+    spacing = meta[row, M_SPACING]
+    s = robot[i, R_S_TRUE]
+    for k in range(1 if tracking else icfg[K_PREVIEW] + 1):
+        j = min(max(int((s + cfg[C_PREVIEW_DIST] * k) / spacing), 0), n_path - 2)
+        prefetch(coef, (row, j, 0, 0))
+        prefetch(coef, (row, j, 3, 2))
+
+
 # --------------------------------------------------------------------------- the batch
 #: Batches smaller than this step their robots on the calling thread (:func:`step_robots`):
 #: waking the thread pool costs more than it saves there (and far more when another process
@@ -696,6 +771,8 @@ def step_robots(
     body compiled into this loop) on the calling thread; ``out`` ``(N, 3)``: reward,
     terminated and truncated (0 or 1) of each robot."""
     for i in range(start, stop):
+        if i + PREFETCH_AHEAD < stop:
+            prefetch_tables(i + PREFETCH_AHEAD, icfg, cfg, robot, ints, ref, coef, meta, counts)
         out[i, 0], out[i, 1], out[i, 2] = step_robot(
             i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
             ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
@@ -709,7 +786,10 @@ def step_batch(
 ):  # fmt: skip
     """:func:`step_robots` of every robot, shared out over Numba's thread pool (for batches of
     :data:`PARALLEL_MIN` robots or more)."""
-    for i in prange(state.shape[0]):
+    n = state.shape[0]
+    for i in prange(n):
+        if i + PREFETCH_AHEAD < n:
+            prefetch_tables(i + PREFETCH_AHEAD, icfg, cfg, robot, ints, ref, coef, meta, counts)
         r, te, tr = step_robot(
             i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
             ref, coef, meta, counts, boxes, actions, frames, terms, scratch,

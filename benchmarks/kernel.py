@@ -14,6 +14,10 @@ difference is the step's Python part (validation, autoreset, infos). Each figure
 of ``--repeats`` runs of ``--seconds``. To compare two commits, run it from a worktree of each
 (``PYTHONPATH=WORKTREE``, each with its own ``NUMBA_CACHE_DIR``), alternating them in both orders:
 the machine's speed drifts.
+
+``--compare-prefetch`` times every run twice in the same process, with the kernels' table
+prefetch (:data:`~robotino_gym.envs.kernels.PREFETCH_AHEAD`) and without it, in alternating
+order, and reports the median ratio of the paired runs.
 """
 
 from __future__ import annotations
@@ -50,6 +54,8 @@ class Args:
     """length of each timed run [s]"""
     seed: int = 0
     """seed of the env and of the random actions"""
+    compare_prefetch: bool = False
+    """also time each run without the table prefetch, paired in the same process"""
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -91,40 +97,58 @@ def _timed_kernels(clock: list[float]) -> Iterator[None]:
 
 def run(args: Args) -> list[dict[str, float]]:
     """One row per thread count: ``threads``, ``env_steps_per_s`` and ``kernel_steps_per_s``
-    (medians)."""
+    (medians); with ``compare_prefetch`` also ``kernel_no_prefetch_steps_per_s`` and
+    ``prefetch_ratio`` (the median of the paired runs' ratios, with over without)."""
     kwargs: dict[str, Any] = {"plant": args.plant}
     if args.task_pool >= 0:
         kwargs["task_pool"] = args.task_pool
     envs = gym.make_vec(
         ENV_ID, num_envs=args.num_envs, vectorization_mode="vector_entry_point", **kwargs
     )
+    icfg = envs.unwrapped.core.icfg  # type: ignore[attr-defined]
     actions = _box_actions(envs.action_space, 8, np.random.default_rng(args.seed))
     counts = [int(t) for t in args.threads.split(",") if t.strip()]
     rows = []
     most = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]  # set at import
+    ahead = int(icfg[kernels.K_PREFETCH])
+
+    def timed_run() -> tuple[float, float]:
+        clock, n = [0.0], 0
+        with _timed_kernels(clock):
+            start = time.perf_counter()
+            while time.perf_counter() - start < args.seconds:
+                envs.step(actions[n % len(actions)])
+                n += 1
+            elapsed = time.perf_counter() - start
+        return args.num_envs * n / elapsed, args.num_envs * n / clock[0]
+
     for threads in (t for t in counts if 1 <= t <= most):
         numba.set_num_threads(threads)
         envs.reset(seed=args.seed)
         for k in range(30):  # warm up: compile or load the kernels, fill the episodes
             envs.step(actions[k % len(actions)])
-        env_rates, kernel_rates = [], []
-        for _ in range(args.repeats):
-            clock, n = [0.0], 0
-            with _timed_kernels(clock):
-                start = time.perf_counter()
-                while time.perf_counter() - start < args.seconds:
-                    envs.step(actions[n % len(actions)])
-                    n += 1
-                elapsed = time.perf_counter() - start
-            env_rates.append(args.num_envs * n / elapsed)
-            kernel_rates.append(args.num_envs * n / clock[0])
-        rows.append(
-            {
-                "threads": threads,
-                "env_steps_per_s": float(np.median(env_rates)),
-                "kernel_steps_per_s": float(np.median(kernel_rates)),
-            }
-        )
+        env_rates, kernel_rates, plain_rates, ratios = [], [], [], []
+        for r in range(args.repeats):
+            paired = {}
+            order = (ahead, 0) if r % 2 == 0 else (0, ahead)
+            for setting in order if args.compare_prefetch else (ahead,):
+                icfg[kernels.K_PREFETCH] = setting
+                paired[setting] = timed_run()
+            icfg[kernels.K_PREFETCH] = ahead
+            env_rates.append(paired[ahead][0])
+            kernel_rates.append(paired[ahead][1])
+            if args.compare_prefetch:
+                plain_rates.append(paired[0][1])
+                ratios.append(paired[ahead][1] / paired[0][1])
+        row = {
+            "threads": threads,
+            "env_steps_per_s": float(np.median(env_rates)),
+            "kernel_steps_per_s": float(np.median(kernel_rates)),
+        }
+        if args.compare_prefetch:
+            row["kernel_no_prefetch_steps_per_s"] = float(np.median(plain_rates))
+            row["prefetch_ratio"] = float(np.median(ratios))
+        rows.append(row)
     envs.close()
     return rows
 
@@ -138,10 +162,16 @@ def main(argv: list[str] | None = None) -> list[dict[str, float]]:
         f"{args.repeats} x {args.seconds:g} s"
     )
     for r in rows:
-        print(
+        line = (
             f"  threads={r['threads']}: env.step {r['env_steps_per_s']:,.0f}; "
             f"kernel alone {r['kernel_steps_per_s']:,.0f}"
         )
+        if "prefetch_ratio" in r:
+            line += (
+                f"; without prefetch {r['kernel_no_prefetch_steps_per_s']:,.0f} "
+                f"(paired ratio {r['prefetch_ratio']:.3f})"
+            )
+        print(line)
     return rows
 
 

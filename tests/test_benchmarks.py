@@ -224,3 +224,7 @@ def test_kernel_benchmark_times_the_step_and_its_kernel():
     assert isinstance(kernel.kernels.step_batch, Dispatcher)
     with pytest.raises(SystemExit, match="--num-envs"):
         kernel.parse_args(["--num-envs", "0"])
+    # paired runs with and without the table prefetch; the prefetch is switched on again after
+    rows = kernel.main([*args[:4], "--repeats", "2", "--seconds", "0.05", "--compare-prefetch"])
+    (row,) = rows
+    assert _is_number(row["kernel_no_prefetch_steps_per_s"]) and row["prefetch_ratio"] > 0

@@ -159,6 +159,7 @@ class BatchCore:
             "localisation": int(loc is not None),
             "latency": d.latency_steps,
             "preview_points": cfg.preview_points,
+            "prefetch": kernels.PREFETCH_AHEAD,
         }
         window = max(PROJECTION_WINDOW, 3.0 * self.scales.speed * cfg.dt)
         values = {

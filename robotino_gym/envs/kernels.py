@@ -114,11 +114,12 @@ ICFG = _names(
     "localisation",  # 1: laser fixes
     "latency",  # steps of command latency
     "preview_points",
+    "prefetch",  # robots ahead whose table lines the batch loops prefetch (0: none)
 )
 K_KIND, K_ACTION, K_ACTION_DIM = ICFG["kind"], ICFG["action"], ICFG["action_dim"]
 K_PLANT, K_BOUNDED, K_ODOMETRY = ICFG["plant"], ICFG["bounded"], ICFG["odometry"]
 K_EXACT, K_LOCALISATION = ICFG["exact_encoders"], ICFG["localisation"]
-K_LATENCY, K_PREVIEW = ICFG["latency"], ICFG["preview_points"]
+K_LATENCY, K_PREVIEW, K_PREFETCH = ICFG["latency"], ICFG["preview_points"], ICFG["prefetch"]
 KIND_CODES = {"tracking": 0, "path": 1}
 TRACKING, PATH = KIND_CODES["tracking"], KIND_CODES["path"]
 ACTION_CODES = {"twist": 0, "wheel_speed": 1, "voltage": 2, "residual": 3}
@@ -728,7 +729,8 @@ prefetch: Callable[[Any, tuple[int, ...]], None] = (
     _no_prefetch if config.DISABLE_JIT else _prefetch  # type: ignore[attr-defined, assignment]
 )
 
-#: Robots ahead of the one being stepped whose table lines are prefetched: a robot's step
+#: Robots ahead of the one being stepped whose table lines are prefetched (the environments'
+#: ``icfg`` entry ``prefetch``): a robot's step
 #: reads about a dozen scattered lines of its episode's tables (reference samples at its time
 #: and preview times, the path's cubic at its arc length), which a batch's task pool keeps
 #: out of the last-level cache; fetched one robot early they arrive while the step computes.
@@ -770,9 +772,10 @@ def step_robots(
     """Advance robots ``start`` to ``stop - 1`` by one control period (:func:`step_robot`, its
     body compiled into this loop) on the calling thread; ``out`` ``(N, 3)``: reward,
     terminated and truncated (0 or 1) of each robot."""
+    ahead = icfg[K_PREFETCH]
     for i in range(start, stop):
-        if i + PREFETCH_AHEAD < stop:
-            prefetch_tables(i + PREFETCH_AHEAD, icfg, cfg, robot, ints, ref, coef, meta, counts)
+        if ahead and i + ahead < stop:
+            prefetch_tables(i + ahead, icfg, cfg, robot, ints, ref, coef, meta, counts)
         out[i, 0], out[i, 1], out[i, 2] = step_robot(
             i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
             ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
@@ -786,10 +789,10 @@ def step_batch(
 ):  # fmt: skip
     """:func:`step_robots` of every robot, shared out over Numba's thread pool (for batches of
     :data:`PARALLEL_MIN` robots or more)."""
-    n = state.shape[0]
+    n, ahead = state.shape[0], icfg[K_PREFETCH]
     for i in prange(n):
-        if i + PREFETCH_AHEAD < n:
-            prefetch_tables(i + PREFETCH_AHEAD, icfg, cfg, robot, ints, ref, coef, meta, counts)
+        if ahead and i + ahead < n:
+            prefetch_tables(i + ahead, icfg, cfg, robot, ints, ref, coef, meta, counts)
         r, te, tr = step_robot(
             i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
             ref, coef, meta, counts, boxes, actions, frames, terms, scratch,

@@ -127,7 +127,7 @@ def natural_index_spline(waypoints: NDArray[np.float64]) -> PPoly:
 @functools.lru_cache(maxsize=8)
 def _index_spline(data: bytes, shape: tuple[int, ...]) -> PPoly:
     """``CubicSpline(arange(n + 1), wp, axis=0, bc_type="natural")``, the same coefficients
-    bit for bit, without its input checks (a fifth of a reset's time). The slopes at the
+    bit for bit, without its input checks (which cost more than the solve). The slopes at the
     knots solve CubicSpline's tridiagonal system with LAPACK's ``gtsv``, as its
     ``solve_banded`` does: on unit knot spacing the end rows are (2, 1) and (1, 2), the inner
     rows (1, 4, 1). The cubic on each piece follows from the end values and slopes."""

@@ -451,14 +451,6 @@ def _cmul(ar, ai, br, bi):
 
 
 @njit(cache=True)
-def _cdiv(ar, ai, br, bi):
-    """``(ar + i ai) / (br + i bi)``; ``|b|^2`` is formed directly (no scaling), which is
-    exact enough for the plant's ``b``, far from overflow and underflow."""
-    d = br * br + bi * bi
-    return (ar * br + ai * bi) / d, (ai * br - ar * bi) / d
-
-
-@njit(cache=True)
 def _clip(x, limit):
     return min(max(x, -limit), limit)
 
@@ -549,7 +541,7 @@ def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
     m1, m2, m3 = q1, q2, q3
     sum_u = sum_v = sum_w = turned = 0.0
     # the constants of the two integrators (the other one's stay 0)
-    a_tr = a_rot = e_tr = e_rot = e_rot_half = mean_rot = b_tr = b_rot = c_cor = 0.0
+    a_tr = a_rot = inv_a_rot = e_tr = e_rot = e_rot_half = mean_rot = b_tr = b_rot = c_cor = 0.0
     fc_tr = fc_rot = jw = jw_eff = inv_m = inv_j = diag = off = limit = gamma = fc = 0.0
     half_travel = 0.0
     iterations = 0
@@ -558,6 +550,7 @@ def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
         # z' = -(a_t + i c w) z + b_z with z = u + i v (Coriolis: c = m / m_t) is solved
         # exactly for w held at its value in the middle of the period.
         a_tr, a_rot = p[k, A_TR], p[k, A_ROT]
+        inv_a_rot = 1.0 / a_rot
         e_tr = math.exp(-a_tr * h)
         e_rot, e_rot_half = math.exp(-a_rot * h), math.exp(-0.5 * a_rot * h)
         mean_rot = -math.expm1(-a_rot * h) / (a_rot * h)  # mean of e^{-a t} over a period
@@ -609,14 +602,18 @@ def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
                     math.tanh(m1 / smooth), math.tanh(m2 / smooth), math.tanh(m3 / smooth), ll
                 )
                 bu, bv, bw = bu - fc_tr * cu, bv - fc_tr * cv, bw - fc_rot * cw
-            w_inf = bw / a_rot
+            w_inf = bw * inv_a_rot
             dw = w - w_inf
             spin = c_cor * h * (w_inf + e_rot_half * dw)  # Coriolis angle of the period
             lam_r, lam_i = a_tr * h, spin  # lambda h, with z = u + i v
             dec_r, dec_i = e_tr * math.cos(-spin), e_tr * math.sin(-spin)  # exp(-lambda h)
-            zi_u, zi_v = _cdiv(bu * h, bv * h, lam_r, lam_i)  # z_inf
+            # 1 / (lambda h), one division for both quotients below: |lambda h|^2 is formed
+            # directly (no scaling), exact enough far from overflow and underflow
+            inv_l2 = 1.0 / (lam_r * lam_r + lam_i * lam_i)
+            rl_r, rl_i = lam_r * inv_l2, -lam_i * inv_l2
+            zi_u, zi_v = _cmul(bu * h, bv * h, rl_r, rl_i)  # z_inf
             du, dv = u - zi_u, v - zi_v
-            g_r, g_i = _cdiv(1.0 - dec_r, -dec_i, lam_r, lam_i)
+            g_r, g_i = _cmul(1.0 - dec_r, -dec_i, rl_r, rl_i)
             mu, mv = _cmul(g_r, g_i, du, dv)
             zm_u, zm_v = zi_u + mu, zi_v + mv  # mean over the period
             wm = w_inf + mean_rot * dw

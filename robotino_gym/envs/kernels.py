@@ -257,6 +257,14 @@ def hermite(p0: float, m0: float, p1: float, m1: float, u: float, h: float) -> f
     return h00 * p0 + h10 * h * m0 + h01 * p1 + h11 * h * m1
 
 
+@njit(cache=True, error_model="numpy")
+def _samples_around(x: float, n_ref: int, size: int):
+    """The reference samples ``(j, j + 1)`` around grid position ``x`` (time over dt), clamped
+    to a row's ``n_ref`` samples and the table's ``size`` columns."""
+    j = min(max(math.floor(x), 0), n_ref - 1)
+    return j, min(j + 1, size - 1)
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def reference_at(ref, row: int, n_ref: int, dt: float, tau: float):
     """Reference pose and world velocity ``(x, y, phi, vx, vy, w)`` of table row ``row`` of
@@ -269,9 +277,8 @@ def reference_at(ref, row: int, n_ref: int, dt: float, tau: float):
         j = min(max(int(k), 0), n_ref - 1)
         return (ref[row, j, 0], ref[row, j, 1], ref[row, j, 2], ref[row, j, 3], ref[row, j, 4],
                 ref[row, j, 5])  # fmt: skip
-    j = min(max(math.floor(x), 0), n_ref - 1)
+    j, b = _samples_around(x, n_ref, ref.shape[1])
     u = min(max(x - j, 0.0), 1.0)
-    b = min(j + 1, ref.shape[1] - 1)
     a3, a4, a5 = ref[row, j, 3], ref[row, j, 4], ref[row, j, 5]
     b3, b4, b5 = ref[row, b, 3], ref[row, b, 4], ref[row, b, 5]
     return (
@@ -730,10 +737,10 @@ prefetch: Callable[[Any, tuple[int, ...]], None] = (
 )
 
 #: Robots ahead of the one being stepped whose table lines are prefetched (the environments'
-#: ``icfg`` entry ``prefetch``): a robot's step
-#: reads about a dozen scattered lines of its episode's tables (reference samples at its time
-#: and preview times, the path's cubic at its arc length), which a batch's task pool keeps
-#: out of the last-level cache; fetched one robot early they arrive while the step computes.
+#: ``icfg`` entry ``prefetch``): a robot's step reads about a dozen scattered lines of its
+#: episode's tables (reference samples at its time and preview times, the path's cubic at its
+#: arc length), which a batch's task pool keeps out of cache; fetched a few robots early, they
+#: arrive while the step computes.
 PREFETCH_AHEAD = 2
 
 
@@ -743,16 +750,18 @@ def prefetch_tables(i, icfg, cfg, robot, ints, ref, coef, meta, counts) -> None:
     row = ints[i, I_ROW]
     dt = cfg[C_DT]
     n_ref, n_path = counts[row, N_REF], counts[row, N_PATH]
-    tau = robot[i, R_TAU] + dt
+    tau = robot[i, R_TAU] + dt  # the next step's reference time (at the clock's rate 1)
     tracking = icfg[K_KIND] == TRACKING
+    # the samples reference_at reads: at tau, and (tracking) at the preview times
     for k in range(icfg[K_PREVIEW] + 1 if tracking else 1):
-        j = min(max(int((tau + cfg[C_PREVIEW_TIME] * k) / dt), 0), n_ref - 1)
+        j, b = _samples_around((tau + cfg[C_PREVIEW_TIME] * k) / dt, n_ref, ref.shape[1])
         prefetch(ref, (row, j, 0))
-        prefetch(ref, (row, min(j + 1, n_ref - 1), 5))
-    spacing = meta[row, M_SPACING]
+        prefetch(ref, (row, b, 5))
+    # the cubics project and path_at read: at the arc length, and (path) at the preview points
+    spacing, length = meta[row, M_SPACING], meta[row, M_LENGTH]
     s = robot[i, R_S_TRUE]
     for k in range(1 if tracking else icfg[K_PREVIEW] + 1):
-        j = min(max(int((s + cfg[C_PREVIEW_DIST] * k) / spacing), 0), n_path - 2)
+        j, _ = _interval(s + cfg[C_PREVIEW_DIST] * k, spacing, length, n_path)
         prefetch(coef, (row, j, 0, 0))
         prefetch(coef, (row, j, 3, 2))
 

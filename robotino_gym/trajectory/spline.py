@@ -57,6 +57,11 @@ def _norm(a: NDArray) -> NDArray:
     return np.sqrt(a[..., 0] ** 2 + a[..., 1] ** 2)
 
 
+def _curvature_of(r1: NDArray, r2: NDArray) -> NDArray:
+    """Signed curvature from a curve's first and second derivatives (any parameter)."""
+    return _cross(r1, r2) / _norm(r1) ** 3
+
+
 def _jet(spline: PPoly) -> PPoly:
     """The cubic r(u) (values of shape (2,)) and its two derivatives as one PPoly of (6,)."""
     c = spline.c  # (4, pieces, 2), highest power first
@@ -395,7 +400,7 @@ class SplinePath:
     def curvature(self, s: ArrayLike) -> NDArray:
         """Signed curvature kappa = (x'y'' - y'x'')/|r'|^3 [1/m], positive turning left."""
         _, r1, r2 = self._native(self._clamp(s))
-        return _cross(r1, r2) / _norm(r1) ** 3
+        return _curvature_of(r1, r2)
 
     def heading_rate(self, s: ArrayLike) -> NDArray:
         """d(heading)/ds = (x'y'' - y'x'')/|r'|^2 with derivatives w.r.t. s [rad/m].
@@ -430,7 +435,7 @@ class SplinePath:
 
     def _heading_rate_of(self, r1: NDArray, r2: NDArray) -> NDArray:
         if self._reparam == "exact":  # |dr/ds| = 1: the curvature
-            return _cross(r1, r2) / _norm(r1) ** 3
+            return _curvature_of(r1, r2)
         return _cross(r1, r2) / (r1[..., 0] ** 2 + r1[..., 1] ** 2)
 
     # ---------------------------------------------------------------------------- projection

@@ -11,18 +11,19 @@ The pose-estimate metrics (:data:`ESTIMATE_METRICS`, :func:`estimate_metrics`) m
 deviations on the robot's own pose estimate, from an episode's recorded trace.
 
 The running sums are updated by a compiled kernel of one robot (:func:`accumulate`), called from
-the environments' step for each robot; :func:`summary` turns them into the reported metrics.
+the environments' step for each robot; :func:`summarise` turns them into the reported metrics.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 from numba import njit
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-#: Keys of :func:`summary`, in report order, with their units.
+#: Keys of :func:`summarise`, in report order, with their units.
 METRIC_UNITS: dict[str, str] = {
     "mse_path_mm2": "mm^2",
     "rms_path_error_mm": "mm",
@@ -106,33 +107,28 @@ def accumulate(sums, i: int, start: int, path_deviation, tracking_error, heading
     sums[i, start + 4] += h * h
 
 
-def summary(
-    steps: ArrayLike,
-    sums: ArrayLike,
-    goal_error: ArrayLike,
-    transport_time: ArrayLike,
-    planned_time: ArrayLike,
-    success: ArrayLike,
-    collision: ArrayLike,
-) -> dict[str, NDArray[np.float64]]:
-    """The episode's metrics (keys of :data:`METRIC_UNITS`), in mm, mm^2, deg and s, from its
-    step count ``(...)`` and running sums ``(..., N_SUMS)`` (:func:`accumulate`)."""
-    n = np.maximum(np.asarray(steps), 1)
-    s = np.asarray(sums, dtype=float)
-    mse_path = s[..., 0] / n
-    return {
-        "mse_path_mm2": mse_path * 1e6,
-        "rms_path_error_mm": np.sqrt(mse_path) * 1e3,
-        "max_path_error_mm": s[..., 1] * 1e3,
-        "goal_error_mm": np.asarray(goal_error, dtype=float) * 1e3,
-        "rms_tracking_error_mm": np.sqrt(s[..., 2] / n) * 1e3,
-        "max_tracking_error_mm": s[..., 3] * 1e3,
-        "rms_heading_error_deg": np.degrees(np.sqrt(s[..., 4] / n)),
-        "transport_time_s": np.asarray(transport_time, dtype=float),
-        "planned_time_s": np.asarray(planned_time, dtype=float),
-        "success": np.asarray(success, dtype=float),
-        "collision": np.asarray(collision, dtype=float),
-    }
+@njit(cache=True)
+def summarise(
+    out, j: int, steps: int, sums, i: int, start: int, goal_error: float, transport_time: float,
+    planned_time: float, success: bool, collision: bool,
+) -> None:  # fmt: skip
+    """Column ``j`` of ``out`` ``(len(METRIC_UNITS), M)``: the metrics of an episode (keys of
+    :data:`METRIC_UNITS`, in that order; mm, mm^2, deg and s) of ``steps`` steps whose running
+    sums are ``sums[i, start : start + N_SUMS]`` (:func:`accumulate`); goal error [m], times
+    [s]."""
+    n = max(steps, 1)
+    mse_path = sums[i, start] / n
+    out[0, j] = mse_path * 1e6
+    out[1, j] = math.sqrt(mse_path) * 1e3
+    out[2, j] = sums[i, start + 1] * 1e3
+    out[3, j] = goal_error * 1e3
+    out[4, j] = math.sqrt(sums[i, start + 2] / n) * 1e3
+    out[5, j] = sums[i, start + 3] * 1e3
+    out[6, j] = math.degrees(math.sqrt(sums[i, start + 4] / n))
+    out[7, j] = transport_time
+    out[8, j] = planned_time
+    out[9, j] = 1.0 if success else 0.0
+    out[10, j] = 1.0 if collision else 0.0
 
 
 def cvar(values: ArrayLike, alpha: float = 0.1) -> float:

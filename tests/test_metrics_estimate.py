@@ -35,3 +35,36 @@ def test_axis_labels_carry_the_unit() -> None:
     assert metric_axis_label("transport_time_s") == "transport time [s]"
     assert metric_axis_label("mse_path_est_mm2") == "mean squared path deviation, estimate [mm^2]"
     assert metric_axis_label("success") == "success rate"
+
+
+def test_summarise_is_the_metrics_formula_bit_for_bit() -> None:
+    """:func:`summarise`, compiled per episode, against its NumPy statement on random sums."""
+    from robotino_gym.metrics import METRIC_UNITS, summarise
+
+    rng = np.random.default_rng(0)
+    m = 2000
+    steps = rng.integers(0, 3000, m)
+    sums = rng.uniform(0.0, 5.0, (m, 5)) * rng.choice([1e-6, 1e-3, 1.0, 10.0], (m, 5))
+    goal, moved, planned = rng.uniform(0, 1, m), rng.uniform(0, 60, m), rng.uniform(0, 60, m)
+    success, collision = rng.random(m) < 0.5, rng.random(m) < 0.3
+    n = np.maximum(steps, 1)
+    expected = {
+        "mse_path_mm2": sums[:, 0] / n * 1e6,
+        "rms_path_error_mm": np.sqrt(sums[:, 0] / n) * 1e3,
+        "max_path_error_mm": sums[:, 1] * 1e3,
+        "goal_error_mm": goal * 1e3,
+        "rms_tracking_error_mm": np.sqrt(sums[:, 2] / n) * 1e3,
+        "max_tracking_error_mm": sums[:, 3] * 1e3,
+        "rms_heading_error_deg": np.degrees(np.sqrt(sums[:, 4] / n)),
+        "transport_time_s": moved,
+        "planned_time_s": planned,
+        "success": success.astype(float),
+        "collision": collision.astype(float),
+    }
+    out = np.zeros((len(METRIC_UNITS), m))
+    for j in range(m):
+        summarise(out, j, int(steps[j]), sums, j, 0, goal[j], moved[j], planned[j],
+                  bool(success[j]), bool(collision[j]))  # fmt: skip
+    assert list(expected) == list(METRIC_UNITS)
+    for row, (key, value) in zip(out, expected.items(), strict=True):
+        np.testing.assert_array_equal(row, value, err_msg=key)

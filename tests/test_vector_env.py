@@ -179,6 +179,7 @@ def test_parallel_batch_equals_each_robot_stepped_alone(plant):
         core.step(actions)
         for i in range(n):
             rows = {name: value[i : i + 1] for name, value in alone.items()}
+            rows["_out"] = alone["_out"][:, i : i + 1]  # (3, N): a robot's report is a column
             kernels.step_robots(
                 0, 1, core.icfg, core.cfg, core.weight_vector, rows["plant_params"], rows["state"],
                 rows["robot"], rows["ints"], rows["pending"], rows["prev_action"],
@@ -208,3 +209,65 @@ def test_prefetch_hint_compiles_to_llvm_prefetch_and_reads_nothing_wrong():
     ref, coef = np.arange(60.0).reshape(2, 5, 6), np.arange(120.0).reshape(2, 5, 4, 3)
     assert touch(ref, coef, 1, 4) == ref[1, 4, 0] + coef[1, 4, 3, 2]
     assert "llvm.prefetch" in touch.inspect_llvm(touch.signatures[0])
+
+
+def test_pool_rows_drawn_in_blocks_are_the_one_by_one_draws():
+    """With a task pool and nothing else to draw, each robot's rows come from its generator in
+    blocks: the numbers of one ``rng.integers(task_pool)`` per reset, also across a re-seed."""
+    from robotino_gym.envs.batch import ROW_DRAWS
+
+    n, pool = 5, 7
+    envs = gym.make_vec(IDS[0], num_envs=n, task_pool=pool, vectorization_mode="vector_entry_point")
+    core = envs.unwrapped.core
+    assert core._rows_only
+    masks = np.random.default_rng(2).random((3 * ROW_DRAWS, n)) < 0.6
+    for seed in (11, 40):
+        oracles = [np.random.default_rng(seed + i) for i in range(n)]
+        envs.reset(seed=seed)
+        expected = [oracle.integers(pool) for oracle in oracles]
+        np.testing.assert_array_equal(core.rows, expected)
+        for mask in masks:
+            envs.reset(options={"reset_mask": mask})
+            for i in np.flatnonzero(mask):
+                expected[i] = oracles[i].integers(pool)
+            np.testing.assert_array_equal(core.rows, expected)
+    # any other draw at reset: the rows are drawn one by one, between the other draws
+    noisy = gym.make_vec(IDS[0], num_envs=2, task_pool=pool, start_noise=0.01,
+                         vectorization_mode="vector_entry_point")  # fmt: skip
+    assert not noisy.unwrapped.core._rows_only
+
+
+def test_infos_report_each_robots_state_after_step_and_reset():
+    """``infos`` come from the kernels' report: the robots' own values after a step and after
+    the autoreset's resets alike."""
+    from robotino_gym.envs import kernels
+
+    envs = gym.make_vec(
+        IDS[0], num_envs=6, tasks="examples", vectorization_mode="vector_entry_point"
+    ).unwrapped
+    core = envs.core
+
+    def expected():
+        return {
+            "tracking_error": core.robot[:, kernels.R_TRACKING],
+            "path_deviation": core.robot[:, kernels.R_DEV],
+            "collision": core.ints[:, kernels.I_COLLISION] != 0,
+            "is_success": ~np.isnan(core.robot[:, kernels.R_ARRIVAL]),
+        }
+
+    _, infos = envs.reset(seed=4)
+    for key, value in expected().items():
+        np.testing.assert_array_equal(infos[key], value, err_msg=key)
+    rng = np.random.default_rng(0)
+    resets = 0
+    for _ in range(400):
+        obs, _, terminated, truncated = envs.advance(rng.uniform(-1, 1, (6, 3)))
+        infos = envs._infos()
+        for key, value in expected().items():
+            np.testing.assert_array_equal(infos[key], value, err_msg=key)
+        _, ended = envs.autoreset(obs, terminated, truncated)
+        if ended is not None:
+            resets += 1
+            for key, value in expected().items():
+                np.testing.assert_array_equal(envs._infos()[key], value, err_msg=key)
+    assert resets > 0

@@ -41,14 +41,13 @@ from robotino_gym.envs.kernels import (
     R_ODO_SCALE,
     R_REF,
     R_S_TRUE,
-    R_SUMS,
     R_TAU,
     R_TRACKING,
     R_TWIST,
 )
 from robotino_gym.envs.tables import EpisodeTables
 from robotino_gym.envs.tasks import Episode, TaskSource
-from robotino_gym.metrics import N_SUMS, summary
+from robotino_gym.metrics import METRIC_UNITS
 from robotino_gym.model import RobotinoParams
 from robotino_gym.model.kernels import PLANT_VECTOR_SIZE, plant_code, plant_vector
 from robotino_gym.model.odometry import LaserLocalisation
@@ -58,6 +57,8 @@ KINDS = ("tracking", "path")
 #: Largest arc-length step of one Newton iteration of the nearest-point search [m]: the
 #: search follows the robot along its own branch of a self-crossing path.
 PROJECTION_WINDOW = 0.15
+#: Pool rows drawn at a time from a robot's generator, when they are all its resets draw.
+ROW_DRAWS = 32
 
 
 class BatchCore:
@@ -138,6 +139,15 @@ class BatchCore:
         self.tables = EpisodeTables(self.task_pool or n, config.dt, n_boxes)
         self._pool_filled = False
         self.rngs = [np.random.default_rng() for _ in range(n)]
+        # a pool row is the only draw of a reset: each robot's rows are drawn in blocks
+        self._rows_only = (
+            self.task_pool > 0
+            and not self.mixing
+            and not config.start_noise > 0
+            and not self.draws_disturbances
+        )
+        self._row_draws = np.zeros((n, ROW_DRAWS if self._rows_only else 0), dtype=np.int64)
+        self._rows_used = np.full(n, self._row_draws.shape[1], dtype=np.int64)
         self._layouts: list[Any] = [None] * n  # current field layout of each robot (llsf)
         self._layout_age = np.zeros(n, dtype=np.int64)
         self._configure()
@@ -216,7 +226,7 @@ class BatchCore:
         self.frames = np.zeros((n, self.config.history + 1, self.frame_dim), dtype=np.float32)
         self.terms = np.zeros((n, len(self.term_names)))
         self._scratch = np.zeros((n, size))  # the new plant state
-        self._out = np.zeros((n, 3))  # reward, terminated, truncated
+        self._out = np.zeros((kernels.REPORT_SIZE, n))  # the report of kernels.REPORT_FIELDS
 
     # views of the state arrays (writes go through)
     @property
@@ -299,6 +309,7 @@ class BatchCore:
         """Use these generators from now on; the next resets also draw new field layouts."""
         self.rngs = list(rngs)
         self._layouts = [None] * self.n
+        self._rows_used[:] = self._row_draws.shape[1]  # drawn from the old generators
 
     # ------------------------------------------------------------------ reset
     def reset(self, mask: NDArray[np.bool_], track: Any = None) -> None:
@@ -317,23 +328,26 @@ class BatchCore:
         new_rows = rows[idx]
         offsets = np.zeros((idx.size, 3)) if start_noise > 0 else None
         odo_scale = np.ones((idx.size, 3))
-        for n_i, i in enumerate(idx.tolist()):
-            # per-robot draws, in a fixed order, from the robot's own generator
-            rng = self.rngs[i]
-            if pool:
-                new_rows[n_i] = rng.integers(pool)
-            else:
-                self.tables.write(i, self._sample_task(i, rng, track))
-            if self.mixing:
-                ints[i, I_CLEAN] = clean = bool(rng.random() < cfg.clean_fraction)
-            else:
-                clean = bool(ints[i, I_CLEAN])
-            if offsets is not None:
-                offsets[n_i] = rng.normal(0.0, start_noise, 3)
-            if self.draws_disturbances and not clean:
-                self._draw_disturbances(i, rng, int(new_rows[n_i]), odo_scale[n_i])
-            elif self.randomised:
-                self.plant_params[i] = self._nominal_vector
+        if self._rows_only:  # a pool row is every draw
+            new_rows = self._draw_rows(idx)
+        else:
+            for n_i, i in enumerate(idx.tolist()):
+                # per-robot draws, in a fixed order, from the robot's own generator
+                rng = self.rngs[i]
+                if pool:
+                    new_rows[n_i] = rng.integers(pool)
+                else:
+                    self.tables.write(i, self._sample_task(i, rng, track))
+                if self.mixing:
+                    ints[i, I_CLEAN] = clean = bool(rng.random() < cfg.clean_fraction)
+                else:
+                    clean = bool(ints[i, I_CLEAN])
+                if offsets is not None:
+                    offsets[n_i] = rng.normal(0.0, start_noise, 3)
+                if self.draws_disturbances and not clean:
+                    self._draw_disturbances(i, rng, int(new_rows[n_i]), odo_scale[n_i])
+                elif self.randomised:
+                    self.plant_params[i] = self._nominal_vector
         # every draw has succeeded: the new episodes replace the old ones
         rows[idx] = new_rows
         starts = self.tables.ref[new_rows, 0, :3]
@@ -347,8 +361,21 @@ class BatchCore:
             idx, initial, odo_scale,
             cfg.time_limit_factor * duration + cfg.settle_time, self.icfg, self.cfg, self.state,
             self.robot, ints, self.pending, self.prev_action, t.ref, t.coef, t.meta, t.counts,
-            self.frames, self.terms,
+            self.frames, self.terms, self._out,
         )  # fmt: skip
+
+    def _draw_rows(self, idx: NDArray[np.intp]) -> NDArray[np.int64]:
+        """The next pool row of each robot in ``idx``, from its generator: the numbers of one
+        ``rng.integers(task_pool)`` per reset, drawn :data:`ROW_DRAWS` at a time (NumPy's
+        bounded integers give the same sequence in blocks as one by one)."""
+        draws, used = self._row_draws, self._rows_used
+        block = draws.shape[1]
+        for i in idx[used[idx] == block].tolist():
+            draws[i] = self.rngs[i].integers(self.task_pool, size=block)
+            used[i] = 0
+        k = used[idx]
+        used[idx] = k + 1
+        return draws[idx, k]
 
     def _draw_disturbances(
         self, i: int, rng: np.random.Generator, row: int, odo_scale: NDArray[np.float64]
@@ -416,7 +443,7 @@ class BatchCore:
             step_robots(0, self.n, *arrays, self._out)
         obs = self.frames.reshape(self.n, self.obs_dim).copy()
         out = self._out
-        return obs, out[:, 0].copy(), out[:, 1] != 0, out[:, 2] != 0
+        return obs, out[0].copy(), out[1] != 0, out[2] != 0
 
     def _kernel_arrays(self, actions: NDArray) -> tuple[NDArray, ...]:
         """The arguments of the step kernels, in their order (the arrays are read anew: the
@@ -455,27 +482,17 @@ class BatchCore:
     def episode_metrics(self, mask: NDArray[np.bool_] | None = None) -> dict[str, NDArray]:
         """Metrics of every robot's episode so far (:data:`robotino_gym.metrics.METRIC_UNITS`),
         each ``(N,)``; with ``mask`` only those robots' are computed (the others are 0)."""
-        idx = slice(None) if mask is None else np.flatnonzero(mask)
-        rows = self.rows[idx]
-        pose = self.state[idx, :2]
-        goal = self.tables.goal[rows]
-        arrival = self.arrival_time[idx]
-        success = ~np.isnan(arrival)
-        time = np.where(success, arrival, self.ints[idx, I_STEPS] * self.config.dt)
-        metrics = summary(
-            self.ints[idx, I_STEPS],
-            self.robot[idx, R_SUMS : R_SUMS + N_SUMS],
-            np.hypot(pose[:, 0] - goal[:, 0], pose[:, 1] - goal[:, 1]),
-            time,
-            self.tables.duration[rows],
-            success,
-            self.ints[idx, I_COLLISION] != 0,
+        idx = np.arange(self.n) if mask is None else np.flatnonzero(mask)
+        values = np.zeros((len(METRIC_UNITS), self.n))
+        kernels.episode_metrics(
+            idx, self.config.dt, self.state, self.robot, self.ints, self.tables.meta, values
         )
-        if mask is None:
-            return metrics
-        full = np.zeros((len(metrics), self.n))
-        full[:, idx] = list(metrics.values())
-        return dict(zip(metrics, full, strict=True))
+        return dict(zip(METRIC_UNITS, values, strict=True))
+
+    def status(self) -> NDArray[np.float64]:
+        """``(4, N)``, a new array: every robot's tracking error and path deviation [m],
+        collision and arrival (0 or 1) after its last step or reset."""
+        return self._out[kernels.O_STATUS :].copy()
 
     def info(self, i: int) -> dict[str, Any]:
         """The ``info`` dict of robot ``i`` (single-env style).

@@ -38,7 +38,7 @@ from numba.extending import intrinsic
 
 from robotino_gym.control.cascade import cascade_command
 from robotino_gym.field.geometry import box_distance
-from robotino_gym.metrics import N_SUMS, accumulate
+from robotino_gym.metrics import N_SUMS, accumulate, summarise
 from robotino_gym.model import plants
 from robotino_gym.model.kernels import body_twist, plant_step, wrap
 from robotino_gym.model.odometry import dead_reckoning_step
@@ -101,6 +101,15 @@ INT_FIELDS = _names("steps", "row", "fixes", "clean", "collision", "done")
 I_STEPS, I_ROW, I_FIXES = INT_FIELDS["steps"], INT_FIELDS["row"], INT_FIELDS["fixes"]
 I_CLEAN, I_COLLISION, I_DONE = INT_FIELDS["clean"], INT_FIELDS["collision"], INT_FIELDS["done"]
 INT_SIZE = len(INT_FIELDS)
+
+#: Rows of the step kernels' report ``(REPORT_SIZE, N)``: a robot's reward, terminated and
+#: truncated (0 or 1) of its last step, and its tracking error, path deviation [m], collision
+#: and arrival (0 or 1) after its last step or reset.
+REPORT_FIELDS = _names(
+    "reward", "terminated", "truncated", "tracking_error", "path_deviation", "collision", "success"
+)
+REPORT_SIZE = len(REPORT_FIELDS)
+O_STATUS = REPORT_FIELDS["tracking_error"]  # the first row after the step's outcome
 
 #: Integer configuration ``icfg``.
 ICFG = _names(
@@ -767,6 +776,18 @@ def prefetch_tables(i, icfg, cfg, robot, ints, ref, coef, meta, counts) -> None:
 
 
 # --------------------------------------------------------------------------- the batch
+@njit(cache=True, error_model="numpy", inline="always")
+def _report(i, robot, ints, out, reward, terminated, truncated) -> None:
+    """Column ``i`` of the report ``out`` (:data:`REPORT_FIELDS`)."""
+    out[0, i] = reward
+    out[1, i] = terminated
+    out[2, i] = truncated
+    out[3, i] = robot[i, R_TRACKING]
+    out[4, i] = robot[i, R_DEV]
+    out[5, i] = 1.0 if ints[i, I_COLLISION] != 0 else 0.0
+    out[6, i] = 0.0 if math.isnan(robot[i, R_ARRIVAL]) else 1.0
+
+
 #: Batches smaller than this step their robots on the calling thread (:func:`step_robots`):
 #: waking the thread pool costs more than it saves there (and far more when another process
 #: holds a core).
@@ -779,16 +800,17 @@ def step_robots(
     fix_noise, ref, coef, meta, counts, boxes, actions, frames, terms, scratch, out,
 ):  # fmt: skip
     """Advance robots ``start`` to ``stop - 1`` by one control period (:func:`step_robot`, its
-    body compiled into this loop) on the calling thread; ``out`` ``(N, 3)``: reward,
-    terminated and truncated (0 or 1) of each robot."""
+    body compiled into this loop) on the calling thread; their columns of the report ``out``
+    ``(REPORT_SIZE, N)`` (:data:`REPORT_FIELDS`)."""
     ahead = icfg[K_PREFETCH]
     for i in range(start, stop):
         if ahead and i + ahead < stop:
             prefetch_tables(i + ahead, icfg, cfg, robot, ints, ref, coef, meta, counts)
-        out[i, 0], out[i, 1], out[i, 2] = step_robot(
+        r, te, tr = step_robot(
             i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
             ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
         )  # fmt: skip
+        _report(i, robot, ints, out, r, te, tr)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -806,21 +828,40 @@ def step_batch(
             i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
             ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
         )  # fmt: skip
-        out[i, 0] = r
-        out[i, 1] = te
-        out[i, 2] = tr
+        _report(i, robot, ints, out, r, te, tr)
+
+
+@njit(cache=True, error_model="numpy")
+def episode_metrics(idx, dt, state, robot, ints, meta, out) -> None:
+    """Column ``idx[n]`` of ``out`` ``(len(METRIC_UNITS), N)``: the metrics of robot
+    ``idx[n]``'s episode so far (:func:`robotino_gym.metrics.summarise`), its transport time
+    the arrival time or, before an arrival, the time so far."""
+    for n in range(idx.shape[0]):
+        i = idx[n]
+        row = ints[i, I_ROW]
+        arrival = robot[i, R_ARRIVAL]
+        success = not math.isnan(arrival)
+        transport_time = arrival if success else ints[i, I_STEPS] * dt
+        goal_error = math.hypot(
+            state[i, S_POSE] - meta[row, M_GOAL_X], state[i, S_POSE + 1] - meta[row, M_GOAL_Y]
+        )
+        summarise(
+            out, i, ints[i, I_STEPS], robot, i, R_SUMS, goal_error, transport_time,
+            meta[row, M_DURATION], success, ints[i, I_COLLISION] != 0,
+        )  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
 def reset_robots(
     idx, initial, odo_scale, time_limit, icfg, cfg, state, robot, ints, pending, prev_action,
-    ref, coef, meta, counts, frames, terms,
+    ref, coef, meta, counts, frames, terms, out,
 ):  # fmt: skip
     """Start the episodes of robots ``idx`` (their table row and clean flag set, their draws
     made): plant state ``initial[n]`` for robot ``idx[n]``, odometry calibration
     ``odo_scale[n]``, time limit ``time_limit[n]`` [s]; clock, estimate, counters, latency
     buffer, previous action and reward terms cleared; then path, reference and observation
-    frame, copied into every history slot."""
+    frame, copied into every history slot, and the robot's column of the report ``out``
+    (no reward, not ended)."""
     for n in range(idx.shape[0]):
         i = idx[n]
         for k in range(robot.shape[1]):
@@ -850,3 +891,4 @@ def reset_robots(
         for h in range(1, frames.shape[1]):
             for k in range(frames.shape[2]):
                 frames[i, h, k] = frames[i, 0, k]
+        _report(i, robot, ints, out, 0.0, False, False)

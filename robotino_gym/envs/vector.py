@@ -31,7 +31,6 @@ from numpy.typing import NDArray
 from robotino_gym.envs import core
 from robotino_gym.envs.batch import BatchCore
 from robotino_gym.envs.config import EnvConfig
-from robotino_gym.envs.kernels import I_COLLISION, R_ARRIVAL, R_DEV, R_TRACKING
 from robotino_gym.envs.tasks import Episode
 
 #: Task pool used by default for batches larger than this (see ``task_pool``).
@@ -189,11 +188,12 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
     def _infos(self) -> dict[str, Any]:
         c = self.core
         every = np.ones(self.num_envs, dtype=bool)
+        status = c.status()
         values = {
-            "tracking_error": c.robot[:, R_TRACKING].copy(),
-            "path_deviation": c.robot[:, R_DEV].copy(),
-            "collision": c.ints[:, I_COLLISION] != 0,
-            "is_success": ~np.isnan(c.robot[:, R_ARRIVAL]),
+            "tracking_error": status[0],
+            "path_deviation": status[1],
+            "collision": status[2] != 0,
+            "is_success": status[3] != 0,
         }
         infos: dict[str, Any] = {}
         for k, v in values.items():

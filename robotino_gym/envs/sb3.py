@@ -57,9 +57,9 @@ def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwar
             obs, ended = self.env.autoreset(obs, terminated, truncated)
             infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
             if ended is not None:
-                for i in np.flatnonzero(ended.mask):
+                for j, i in enumerate(ended.index.tolist()):
                     infos[i] = {
-                        "terminal_observation": ended.obs[i],
+                        "terminal_observation": ended.obs[j],
                         "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
                         "is_success": bool(ended.success[i]),
                         "episode_metrics": {k: float(v[i]) for k, v in ended.metrics.items()},

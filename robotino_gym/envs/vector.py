@@ -131,8 +131,8 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         if ended is not None:
             done = ended.mask
             final_obs = np.empty(self.num_envs, dtype=object)
-            for i in np.flatnonzero(done):
-                final_obs[i] = ended.obs[i]
+            for j, i in enumerate(ended.index.tolist()):
+                final_obs[i] = ended.obs[j]
             final_info: dict[str, Any] = {
                 "is_success": ended.success,
                 "_is_success": done.copy(),
@@ -162,21 +162,23 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         The autoreset (same step) of both :meth:`step` and the SB3 adapter
         (:func:`robotino_gym.envs.sb3.make_sb3_vec_env`). Returns the observations with the new
         episodes' first where one ended, and the ended episodes' last observations and
-        reports (``None`` if none ended). ``obs`` becomes the ended episodes' ``obs``: pass an
-        array nobody else writes to, as :meth:`advance` returns it.
+        reports (``None`` if none ended). The rows of ``obs`` where an episode ended are
+        overwritten and ``obs`` returned: pass an array nobody else holds, as :meth:`advance`
+        returns it.
         """
         done = terminated | truncated
         if not np.any(done):
             return obs, None
+        index = np.flatnonzero(done)
         ended = EndedEpisodes(
             mask=done,
-            obs=obs,
+            index=index,
+            obs=obs[index],
             success=~np.isnan(self.core.arrival_time),
             metrics=self.core.episode_metrics(done),
         )
         self.core.reset(done)
-        obs = obs.copy()
-        obs[done] = self.core.observe(done)
+        obs[index] = self.core.observe(done)
         return obs, ended
 
     def sub_env(self, index: int) -> SubEnv:
@@ -207,9 +209,10 @@ class EndedEpisodes(NamedTuple):
 
     mask: NDArray[np.bool_]
     """``(N,)``: the sub-envs whose episode ended."""
+    index: NDArray[np.intp]
+    """``(M,)``: the same sub-envs' indices, ascending."""
     obs: NDArray[np.float32]
-    """``(N, obs_dim)``: every sub-env's observation before the resets (the last one where
-    ``mask``)."""
+    """``(M, obs_dim)``: their episodes' last observations, in the order of ``index``."""
     success: NDArray[np.bool_]
     """``(N,)``: whether the episode succeeded (meaningful where ``mask``)."""
     metrics: dict[str, NDArray[np.float64]]

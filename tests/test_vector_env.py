@@ -271,3 +271,29 @@ def test_infos_report_each_robots_state_after_step_and_reset():
             for key, value in expected().items():
                 np.testing.assert_array_equal(envs._infos()[key], value, err_msg=key)
     assert resets > 0
+
+
+def test_step_kernel_counts_no_references():
+    """The step kernel, compiled afresh, calls no reference counting (``NRT_incref`` and
+    ``NRT_decref``): every array-taking function it calls is inlined into it. Only the
+    first-order plant's sum of many quadrature nodes, which allocates its stack, counts."""
+    import re
+
+    from numba import njit
+
+    from robotino_gym.envs import kernels
+
+    envs = gym.make_vec(IDS[0], num_envs=2, vectorization_mode="vector_entry_point")
+    envs.reset(seed=0)
+    core = envs.unwrapped.core
+    fresh = njit(error_model="numpy", _nrt=False)(kernels.step_robots.py_func)
+    fresh(0, core.n, *core._kernel_arrays(np.zeros((2, 3))), core._out)
+    (signature,) = fresh.signatures
+    code = fresh.inspect_llvm(signature)
+    counting = set()
+    for match in re.finditer(r"^define [^\n]*?@([\w.$]+)\(", code, re.MULTILINE):
+        body = code[match.end() : code.find("\n}\n", match.end())]
+        if re.search(r"call void @NRT_(incref|decref)\(", body):
+            counting.add(match.group(1))
+    assert "step_robots" in code
+    assert all("_gl_sum" in name for name in counting), counting

@@ -307,14 +307,14 @@ def _interval(s: float, spacing: float, length: float, n_path: int):
     return j, x - j
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _cubic(coef, row: int, j: int, d: int, u: float):
     """Value and slope (per unit of ``u``) of coordinate ``d`` of interval ``j``'s cubic."""
     c0, c1, c2, c3 = coef[row, j, 0, d], coef[row, j, 1, d], coef[row, j, 2, d], coef[row, j, 3, d]
     return ((c3 * u + c2) * u + c1) * u + c0, (3.0 * c3 * u + 2.0 * c2) * u + c1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def path_at(coef, row: int, spacing: float, length: float, n_path: int, s: float):
     """Path position, heading and unit tangent ``(x, y, phi, tx, ty)`` of table row ``row``
     (power-form cubics ``coef`` ``(rows, M - 1, 4, 3)``) at arc length ``s`` (clamped to the
@@ -357,7 +357,7 @@ def project(coef, row: int, spacing: float, length: float, n_path: int, px, py, 
     return s, norm(vx + d1x * du - px, vy + d1y * du - py)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def clearance(boxes, row: int, side: float, px: float, py: float) -> float:
     """Least signed distance of ``(px, py)`` to the rectangles of table row ``row`` of ``boxes``
     ``(rows, n_boxes, 6)`` and to the four walls of a ``side`` square field [m]
@@ -375,7 +375,7 @@ def clearance(boxes, row: int, side: float, px: float, py: float) -> float:
 
 
 # --------------------------------------------------------------------------- reward terms
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def mean_square_change(a, prev, i: int, n: int) -> float:
     """``mean((a[i] - prev[i])^2)`` over the ``n`` components of row ``i``."""
     total = 0.0
@@ -385,7 +385,7 @@ def mean_square_change(a, prev, i: int, n: int) -> float:
     return total / n
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def cost_terms(e, e_phi, change, progress, time_fraction, success, failed, forfeit, out, i):
     """``out[i]`` ``(8,)``: the cost reward's unweighted terms (:data:`COST_TERMS`;
     :func:`robotino_gym.envs.core.reward_terms`); ``change`` is ``mean((a - a_prev)^2)`` and
@@ -400,7 +400,7 @@ def cost_terms(e, e_phi, change, progress, time_fraction, success, failed, forfe
     out[i, 7] = -forfeit if failed else 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def bounded_terms(e, e_phi, speed, ended, change, progress, max_deviation, success, bonus, out, i):
     """``out[i]`` ``(7,)``: the bounded reward's unweighted terms (:data:`BOUNDED_TERMS`;
     :func:`robotino_gym.envs.core.bounded_reward_terms`); ``bonus`` is the completion paid on
@@ -429,7 +429,7 @@ def step_cost_bound(weights, max_deviation: float, time_fraction: float) -> floa
 
 
 # --------------------------------------------------------------------------- observation
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _put(frames, i: int, k: int, value: float) -> None:
     frames[i, 0, k] = min(max(value, -OBS_BOUND), OBS_BOUND)
 
@@ -792,9 +792,17 @@ def _report(i, robot, ints, out, reward, terminated, truncated) -> None:
 #: waking the thread pool costs more than it saves there (and far more when another process
 #: holds a core).
 PARALLEL_MIN = 256
+#: Robots per task of the thread pool (:func:`step_batch`).
+CHUNK = 64
 
 
-@njit(cache=True, error_model="numpy")
+# The step kernel is compiled without reference counting (Numba's ``_nrt=False``): it only
+# indexes the arrays its caller holds and allocates nothing. With it, every array passed into the
+# inlined per-robot functions is counted up and down once per robot: some forty atomic
+# operations per robot step, on counters the threads share. Every function it passes arrays to
+# is therefore inlined (``inline="always"``): a separately compiled one is shared by all its
+# callers and counts its arrays if any of them does (test_step_kernel_counts_no_references).
+@njit(cache=True, error_model="numpy", _nrt=False)
 def step_robots(
     start, stop, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action,
     fix_noise, ref, coef, meta, counts, boxes, actions, frames, terms, scratch, out,
@@ -818,17 +826,15 @@ def step_batch(
     icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
     ref, coef, meta, counts, boxes, actions, frames, terms, scratch, out,
 ):  # fmt: skip
-    """:func:`step_robots` of every robot, shared out over Numba's thread pool (for batches of
-    :data:`PARALLEL_MIN` robots or more)."""
-    n, ahead = state.shape[0], icfg[K_PREFETCH]
-    for i in prange(n):
-        if ahead and i + ahead < n:
-            prefetch_tables(i + ahead, icfg, cfg, robot, ints, ref, coef, meta, counts)
-        r, te, tr = step_robot(
-            i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
-            ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
+    """:func:`step_robots` of every robot, in chunks of :data:`CHUNK` robots shared out over
+    Numba's thread pool (for batches of :data:`PARALLEL_MIN` robots or more)."""
+    n = state.shape[0]
+    for c in prange((n + CHUNK - 1) // CHUNK):
+        step_robots(
+            c * CHUNK, min((c + 1) * CHUNK, n), icfg, cfg, weights, plant, state, robot, ints,
+            pending, prev_action, fix_noise, ref, coef, meta, counts, boxes, actions, frames,
+            terms, scratch, out,
         )  # fmt: skip
-        _report(i, robot, ints, out, r, te, tr)
 
 
 @njit(cache=True, error_model="numpy")

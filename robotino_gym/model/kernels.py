@@ -363,7 +363,9 @@ def _gl_term(k, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
     return weight * (c * u - s * v), weight * (s * u + c * v)
 
 
-@njit(cache=True)
+# with reference counting also when the environments' step kernels, compiled without, call it:
+# its explicit stack is allocated
+@njit(cache=True, _nrt=True)
 def _gl_sum(n, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
     """Sum of the ``n`` nodes in the pairwise order of ``numpy.sum``: blocks of at most 128
     nodes, halved recursively (without recursion here: an explicit stack, for long steps)."""
@@ -492,7 +494,7 @@ def _pid(e, integral, derivative, previous, kp, c_i, a_d, b_d, limit):
     return min(max(rest + integral, -limit), limit), integral, derivative
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
     n = max(1, math.floor(dt * p[k, INNER_RATE] + 0.5))  # round half up
     h = dt / n

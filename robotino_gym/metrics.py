@@ -95,7 +95,7 @@ SUMS = ("sum_sq_path", "max_path", "sum_sq_tracking", "max_tracking", "sum_sq_he
 N_SUMS = len(SUMS)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def accumulate(sums, i: int, start: int, path_deviation, tracking_error, heading_error) -> None:
     """Add one step to the running sums ``sums[i, start : start + N_SUMS]``: path deviation
     [m], tracking error [m], heading error [rad]."""

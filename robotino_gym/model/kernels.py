@@ -494,7 +494,9 @@ def _pid(e, integral, derivative, previous, kp, c_i, a_d, b_d, limit):
     return min(max(rest + integral, -limit), limit), integral, derivative
 
 
-@njit(cache=True, inline="always")
+# compiled on its own without reference counting (it allocates nothing), so that the
+# environments' step kernels, which are compiled without, need not inline it
+@njit(cache=True, _nrt=False)
 def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
     n = max(1, math.floor(dt * p[k, INNER_RATE] + 0.5))  # round half up
     h = dt / n

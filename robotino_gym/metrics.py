@@ -23,6 +23,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
 
+from robotino_gym.model.kernels import UNCOUNTED
+
 #: Keys of :func:`summarise`, in report order, with their units.
 METRIC_UNITS: dict[str, str] = {
     "mse_path_mm2": "mm^2",
@@ -95,7 +97,7 @@ SUMS = ("sum_sq_path", "max_path", "sum_sq_tracking", "max_tracking", "sum_sq_he
 N_SUMS = len(SUMS)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, **UNCOUNTED)
 def accumulate(sums, i: int, start: int, path_deviation, tracking_error, heading_error) -> None:
     """Add one step to the running sums ``sums[i, start : start + N_SUMS]``: path deviation
     [m], tracking error [m], heading error [rad]."""

@@ -40,7 +40,7 @@ from robotino_gym.control.cascade import cascade_command
 from robotino_gym.field.geometry import box_distance
 from robotino_gym.metrics import N_SUMS, accumulate, summarise
 from robotino_gym.model import plants
-from robotino_gym.model.kernels import body_twist, plant_step, wrap
+from robotino_gym.model.kernels import UNCOUNTED, body_twist, plant_step, wrap
 from robotino_gym.model.odometry import dead_reckoning_step
 
 
@@ -307,14 +307,14 @@ def _interval(s: float, spacing: float, length: float, n_path: int):
     return j, x - j
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", **UNCOUNTED)
 def _cubic(coef, row: int, j: int, d: int, u: float):
     """Value and slope (per unit of ``u``) of coordinate ``d`` of interval ``j``'s cubic."""
     c0, c1, c2, c3 = coef[row, j, 0, d], coef[row, j, 1, d], coef[row, j, 2, d], coef[row, j, 3, d]
     return ((c3 * u + c2) * u + c1) * u + c0, (3.0 * c3 * u + 2.0 * c2) * u + c1
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", **UNCOUNTED)
 def path_at(coef, row: int, spacing: float, length: float, n_path: int, s: float):
     """Path position, heading and unit tangent ``(x, y, phi, tx, ty)`` of table row ``row``
     (power-form cubics ``coef`` ``(rows, M - 1, 4, 3)``) at arc length ``s`` (clamped to the
@@ -357,7 +357,7 @@ def project(coef, row: int, spacing: float, length: float, n_path: int, px, py, 
     return s, norm(vx + d1x * du - px, vy + d1y * du - py)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", **UNCOUNTED)
 def clearance(boxes, row: int, side: float, px: float, py: float) -> float:
     """Least signed distance of ``(px, py)`` to the rectangles of table row ``row`` of ``boxes``
     ``(rows, n_boxes, 6)`` and to the four walls of a ``side`` square field [m]
@@ -375,7 +375,7 @@ def clearance(boxes, row: int, side: float, px: float, py: float) -> float:
 
 
 # --------------------------------------------------------------------------- reward terms
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", **UNCOUNTED)
 def mean_square_change(a, prev, i: int, n: int) -> float:
     """``mean((a[i] - prev[i])^2)`` over the ``n`` components of row ``i``."""
     total = 0.0
@@ -385,7 +385,7 @@ def mean_square_change(a, prev, i: int, n: int) -> float:
     return total / n
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", **UNCOUNTED)
 def cost_terms(e, e_phi, change, progress, time_fraction, success, failed, forfeit, out, i):
     """``out[i]`` ``(8,)``: the cost reward's unweighted terms (:data:`COST_TERMS`;
     :func:`robotino_gym.envs.core.reward_terms`); ``change`` is ``mean((a - a_prev)^2)`` and
@@ -400,7 +400,7 @@ def cost_terms(e, e_phi, change, progress, time_fraction, success, failed, forfe
     out[i, 7] = -forfeit if failed else 0.0
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", **UNCOUNTED)
 def bounded_terms(e, e_phi, speed, ended, change, progress, max_deviation, success, bonus, out, i):
     """``out[i]`` ``(7,)``: the bounded reward's unweighted terms (:data:`BOUNDED_TERMS`;
     :func:`robotino_gym.envs.core.bounded_reward_terms`); ``bonus`` is the completion paid on
@@ -429,7 +429,7 @@ def step_cost_bound(weights, max_deviation: float, time_fraction: float) -> floa
 
 
 # --------------------------------------------------------------------------- observation
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", **UNCOUNTED)
 def _put(frames, i: int, k: int, value: float) -> None:
     frames[i, 0, k] = min(max(value, -OBS_BOUND), OBS_BOUND)
 
@@ -803,7 +803,7 @@ CHUNK = 64
 # is inlined (``inline="always"``) or compiled without reference counting itself: a separately
 # compiled function is shared by all its callers, and counts its arrays if it was compiled for
 # one that does (test_step_kernel_counts_no_references).
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", **UNCOUNTED)
 def step_robots(
     start, stop, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action,
     fix_noise, ref, coef, meta, counts, boxes, actions, frames, terms, scratch, out,

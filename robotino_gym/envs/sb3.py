@@ -57,7 +57,7 @@ def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwar
             obs, ended = self.env.autoreset(obs, terminated, truncated)
             infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
             if ended is not None:
-                for j, i in enumerate(ended.index.tolist()):
+                for j, i in enumerate(ended.indices.tolist()):
                     infos[i] = {
                         "terminal_observation": ended.obs[j],
                         "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),

@@ -131,7 +131,7 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         if ended is not None:
             done = ended.mask
             final_obs = np.empty(self.num_envs, dtype=object)
-            for j, i in enumerate(ended.index.tolist()):
+            for j, i in enumerate(ended.indices.tolist()):
                 final_obs[i] = ended.obs[j]
             final_info: dict[str, Any] = {
                 "is_success": ended.success,
@@ -169,16 +169,16 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         done = terminated | truncated
         if not np.any(done):
             return obs, None
-        index = np.flatnonzero(done)
+        indices = np.flatnonzero(done)
         ended = EndedEpisodes(
             mask=done,
-            index=index,
-            obs=obs[index],
+            indices=indices,
+            obs=obs[indices],
             success=~np.isnan(self.core.arrival_time),
             metrics=self.core.episode_metrics(done),
         )
         self.core.reset(done)
-        obs[index] = self.core.observe(done)
+        obs[indices] = self.core.observe(done)
         return obs, ended
 
     def sub_env(self, index: int) -> SubEnv:
@@ -209,10 +209,10 @@ class EndedEpisodes(NamedTuple):
 
     mask: NDArray[np.bool_]
     """``(N,)``: the sub-envs whose episode ended."""
-    index: NDArray[np.intp]
+    indices: NDArray[np.intp]
     """``(M,)``: the same sub-envs' indices, ascending."""
     obs: NDArray[np.float32]
-    """``(M, obs_dim)``: their episodes' last observations, in the order of ``index``."""
+    """``(M, obs_dim)``: their episodes' last observations, in the order of ``indices``."""
     success: NDArray[np.bool_]
     """``(N,)``: whether the episode succeeded (meaningful where ``mask``)."""
     metrics: dict[str, NDArray[np.float64]]

@@ -22,6 +22,13 @@ from numpy.typing import NDArray
 
 from robotino_gym.model.wheel_controller import DiscretePID
 
+#: Numba options of a kernel compiled without reference counting (Numba's ``_nrt``), for kernels
+#: that allocate nothing and only index the arrays their callers hold (see
+#: :func:`robotino_gym.envs.kernels.step_robots`); :data:`COUNTED` keeps it on where a kernel
+#: allocates, also when a kernel without calls it.
+UNCOUNTED: dict[str, Any] = {"_nrt": False}
+COUNTED: dict[str, Any] = {"_nrt": True}
+
 #: Plant codes of :func:`plant_step`.
 KINEMATIC, FIRST_ORDER, MOTOR = 0, 1, 2
 
@@ -363,9 +370,7 @@ def _gl_term(k, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
     return weight * (c * u - s * v), weight * (s * u + c * v)
 
 
-# with reference counting also when the environments' step kernels, compiled without, call it:
-# its explicit stack is allocated
-@njit(cache=True, _nrt=True)
+@njit(cache=True, **COUNTED)  # its explicit stack is allocated
 def _gl_sum(n, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
     """Sum of the ``n`` nodes in the pairwise order of ``numpy.sum``: blocks of at most 128
     nodes, halved recursively (without recursion here: an explicit stack, for long steps)."""
@@ -496,7 +501,7 @@ def _pid(e, integral, derivative, previous, kp, c_i, a_d, b_d, limit):
 
 # compiled on its own without reference counting (it allocates nothing), so that the
 # environments' step kernels, which are compiled without, need not inline it
-@njit(cache=True, _nrt=False)
+@njit(cache=True, **UNCOUNTED)
 def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
     n = max(1, math.floor(dt * p[k, INNER_RATE] + 0.5))  # round half up
     h = dt / n

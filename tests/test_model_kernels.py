@@ -99,8 +99,10 @@ def test_batch_equals_each_robot_alone(name, options, voltage):
 
 
 def test_plant_vector_layout():
-    """Named entries are distinct, inside the vector, and carry the plant's values."""
-    codes = ("KINEMATIC", "FIRST_ORDER", "MOTOR", "FIRMWARE", "PID", "PLANT_VECTOR_SIZE")
+    """Named entries are distinct, inside the vector, and carry the plant's values (the other
+    upper-case names are plant codes, the size and Numba options)."""
+    codes = ("KINEMATIC", "FIRST_ORDER", "MOTOR", "FIRMWARE", "PID", "PLANT_VECTOR_SIZE",
+             "UNCOUNTED", "COUNTED")  # fmt: skip
     names = [n for n in dir(kernels) if n.isupper() and n[0] != "_" and n not in codes]
     used = []
     for name in names:

@@ -325,12 +325,12 @@ class BatchCore:
                 self._fill_pool()
         ints, rows = self.ints, self.rows
         pool, start_noise = self.task_pool, cfg.start_noise
-        new_rows = rows[idx]
         offsets = np.zeros((idx.size, 3)) if start_noise > 0 else None
         odo_scale = np.ones((idx.size, 3))
         if self._rows_only:  # a pool row is every draw
             new_rows = self._draw_rows(idx)
         else:
+            new_rows = rows[idx]
             for n_i, i in enumerate(idx.tolist()):
                 # per-robot draws, in a fixed order, from the robot's own generator
                 rng = self.rngs[i]
@@ -489,10 +489,16 @@ class BatchCore:
         )
         return dict(zip(METRIC_UNITS, values, strict=True))
 
-    def status(self) -> NDArray[np.float64]:
-        """``(4, N)``, a new array: every robot's tracking error and path deviation [m],
-        collision and arrival (0 or 1) after its last step or reset."""
-        return self._out[kernels.O_STATUS :].copy()
+    def status(self) -> dict[str, NDArray[np.float64]]:
+        """Every robot's ``tracking_error`` and ``path_deviation`` [m], ``collision`` and
+        ``success`` (0 or 1) after its last step or reset, each ``(N,)`` (rows of one new
+        array; :data:`kernels.REPORT_FIELDS`)."""
+        rows = self._out[kernels.O_STATUS :].copy()
+        return {
+            name: rows[k - kernels.O_STATUS]
+            for name, k in kernels.REPORT_FIELDS.items()
+            if k >= kernels.O_STATUS
+        }
 
     def info(self, i: int) -> dict[str, Any]:
         """The ``info`` dict of robot ``i`` (single-env style).

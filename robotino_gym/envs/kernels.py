@@ -5,16 +5,27 @@ kernels, and the batch step as a parallel loop over robots.
 (:func:`robotino_gym.model.kernels.plant_step`), sensors, reference and path lookup, errors,
 termination, reward terms, metrics and the observation frame. :func:`step_robots` loops over a
 range of robots on the calling thread (the single environment, and batches below
-:data:`PARALLEL_MIN` robots), :func:`step_batch` over every robot on Numba's thread pool (the
-vector environment and the SB3 adapter from :data:`PARALLEL_MIN` robots on); robot ``i``'s
-numbers depend on robot ``i``'s arrays only, so a robot behaves the same alone and in any batch.
+:data:`PARALLEL_MIN` robots), :func:`step_batch` hands chunks of :data:`CHUNK` robots to it on
+Numba's thread pool (the vector environment and the SB3 adapter from :data:`PARALLEL_MIN` robots
+on); robot ``i``'s numbers depend on robot ``i``'s arrays only, so a robot behaves the same alone
+and in any batch. Each step writes the robot's column of a report (:data:`REPORT_FIELDS`):
+reward, termination and the values the environments' ``infos`` give.
 
-The step's helpers are marked ``inline="always"``: Numba inlines them at its IR level, so the
-step compiles as one function instead of calls that each pass about 20 array structs per robot
-(1.5-1.9x faster, at about 1.4x the compile time). The motor plant's integrator stays a call:
-inlining it as well nearly doubled the compile time. The robot loops prefetch the table lines
-of the robot :data:`PREFETCH_AHEAD` places ahead (:func:`prefetch_tables`), a hint that
+The step's large helpers are marked ``inline="always"``: Numba inlines them at its IR level, so
+the step compiles as one function instead of calls that each pass about 20 array structs per
+robot (1.5-1.9x faster, at about 1.4x the compile time). The motor plant's integrator stays a
+call: inlining it as well nearly doubled the compile time. The robot loops prefetch the table
+lines of the robot :data:`PREFETCH_AHEAD` places ahead (:func:`prefetch_tables`), a hint that
 changes no value.
+
+:func:`step_robots` is compiled without Numba's reference counting
+(:data:`robotino_gym.model.kernels.UNCOUNTED`): it allocates nothing and only indexes arrays
+its caller holds. With counting, every array handed to the inlined per-robot functions was
+counted up and down once per robot, some forty atomic operations per robot step on counters the
+threads share. Every function it hands arrays to is inlined or compiled without counting itself
+(``**UNCOUNTED``): a separately compiled function is shared by all its callers and counts if it
+was compiled for one that does (``test_step_kernel_counts_no_references`` checks the step's
+code).
 
 The state is data: the arrays of :class:`robotino_gym.envs.batch.BatchCore` (plant state,
 :data:`ROBOT_FIELDS` columns, :data:`INT_FIELDS` columns, latency buffer, previous action,
@@ -796,14 +807,7 @@ PARALLEL_MIN = 256
 CHUNK = 64
 
 
-# The step kernel is compiled without reference counting (Numba's ``_nrt=False``): it only
-# indexes the arrays its caller holds and allocates nothing. With it, every array passed into the
-# inlined per-robot functions is counted up and down once per robot: some forty atomic
-# operations per robot step, on counters the threads share. Every function it passes arrays to
-# is inlined (``inline="always"``) or compiled without reference counting itself: a separately
-# compiled function is shared by all its callers, and counts its arrays if it was compiled for
-# one that does (test_step_kernel_counts_no_references).
-@njit(cache=True, error_model="numpy", **UNCOUNTED)
+@njit(cache=True, error_model="numpy", **UNCOUNTED)  # no reference counting: module docstring
 def step_robots(
     start, stop, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action,
     fix_noise, ref, coef, meta, counts, boxes, actions, frames, terms, scratch, out,

@@ -192,10 +192,10 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         every = np.ones(self.num_envs, dtype=bool)
         status = c.status()
         values = {
-            "tracking_error": status[0],
-            "path_deviation": status[1],
-            "collision": status[2] != 0,
-            "is_success": status[3] != 0,
+            "tracking_error": status["tracking_error"],
+            "path_deviation": status["path_deviation"],
+            "collision": status["collision"] != 0,
+            "is_success": status["success"] != 0,
         }
         infos: dict[str, Any] = {}
         for k, v in values.items():

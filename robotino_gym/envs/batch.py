@@ -49,7 +49,7 @@ from robotino_gym.envs.tables import EpisodeTables
 from robotino_gym.envs.tasks import Episode, TaskSource
 from robotino_gym.metrics import METRIC_UNITS
 from robotino_gym.model import RobotinoParams
-from robotino_gym.model.kernels import PLANT_VECTOR_SIZE, plant_code, plant_vector
+from robotino_gym.model.kernels import PLANT_VECTOR_SIZE, plant_code, plant_vector, prepare_step
 from robotino_gym.model.odometry import LaserLocalisation
 from robotino_gym.model.plants import POSE, make_plant, randomise_plant
 
@@ -215,10 +215,13 @@ class BatchCore:
         self.prev_action = np.zeros((n, self.action_dim))
         self.pending = np.zeros((n, d.latency_steps, 3))
         self.fix_noise = np.zeros((n, 1, 3))
-        # the plant vector of each robot (its randomised parameters, drawn at reset)
+        # the plant vector of each robot (its randomised parameters, drawn at reset), or the
+        # nominal one shared by all: one row the step reads from cache, not one per robot
         self._nominal_vector = plant_vector(self.nominal_plant)
-        self.plant_params = np.zeros((n, PLANT_VECTOR_SIZE))
+        self.plant_params = np.zeros((n if self.randomised else 1, PLANT_VECTOR_SIZE))
         self.plant_params[:] = self._nominal_vector
+        if not self.randomised:
+            prepare_step(plant_code(self.nominal_plant), self.plant_params, 0, self.config.dt)
         # the plant at rest at the origin: a new episode's state with its start pose put in
         # (the rest of a plant's initial state does not depend on the pose)
         self._rest_state = self.nominal_plant.initial_state(np.zeros(3))

@@ -31,8 +31,13 @@ The state is data: the arrays of :class:`robotino_gym.envs.batch.BatchCore` (pla
 :data:`ROBOT_FIELDS` columns, :data:`INT_FIELDS` columns, latency buffer, previous action,
 localisation noise), the padded episode tables of :class:`robotino_gym.envs.tables.EpisodeTables`
 and two configuration vectors, ``icfg`` (integer codes, :data:`ICFG`) and ``cfg`` (floats,
-:data:`CFG`), resolved once when the environment is built. Nothing here validates: the public
-``step`` of the environments checks the action once.
+:data:`CFG`), resolved once when the environment is built. The plant vectors ``plant`` have a
+row per robot when plants are randomised, else one row that all robots read. Nothing here
+validates: the public ``step`` of the environments checks the action once.
+
+The step divides as little as it can: a division costs several multiplications' time and
+stalls what depends on it, so divisors used more than once (dt, the path's sample spacing, pi)
+are turned into reciprocals that the compiler computes once per step.
 """
 
 from __future__ import annotations
@@ -243,6 +248,7 @@ O_LATERAL, O_PATH_HEADING, O_PROGRESS, O_ACTION = (
 
 #: Observation bound, preview scale and the reward's scales (:mod:`robotino_gym.envs.core`).
 OBS_BOUND = 10.0
+INV_PI = 1.0 / math.pi  # headings are observed in half turns
 PREVIEW_SCALE = 1.0
 POSITION_SCALE = 0.02
 HEADING_SCALE = 0.05
@@ -291,7 +297,7 @@ def reference_at(ref, row: int, n_ref: int, dt: float, tau: float):
     ``ref`` ``(rows, K, 6)`` at reference time ``tau``. Grid times read the table; between grid
     points the pose is the Hermite cubic of pose and velocity, the velocity linear; beyond the end
     the goal at rest."""
-    x = tau / dt
+    x = tau * (1.0 / dt)  # a product: the compiler computes the reciprocal once per step
     k = np.rint(x)
     if abs(x - k) < 1e-6:
         j = min(max(int(k), 0), n_ref - 1)
@@ -313,7 +319,7 @@ def reference_at(ref, row: int, n_ref: int, dt: float, tau: float):
 
 @njit(cache=True, error_model="numpy")
 def _interval(s: float, spacing: float, length: float, n_path: int):
-    x = min(max(s, 0.0), length) / spacing
+    x = min(max(s, 0.0), length) * (1.0 / spacing)
     j = min(math.floor(x), n_path - 2)
     return j, x - j
 
@@ -334,8 +340,8 @@ def path_at(coef, row: int, spacing: float, length: float, n_path: int, s: float
     x, tx = _cubic(coef, row, j, 0, u)
     y, ty = _cubic(coef, row, j, 1, u)
     phi, _ = _cubic(coef, row, j, 2, u)
-    speed = norm(tx, ty)
-    return x, y, phi, tx / speed, ty / speed
+    inv_speed = 1.0 / norm(tx, ty)
+    return x, y, phi, tx * inv_speed, ty * inv_speed
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -348,6 +354,7 @@ def project(coef, row: int, spacing: float, length: float, n_path: int, px, py, 
     ``g`` is not convex and the step falls back to a gradient step.
     """
     h = spacing
+    inv_h = 1.0 / h
     s = min(max(s_guess, 0.0), length)
     vx = vy = d1x = d1y = du = 0.0
     for _ in range(2):
@@ -360,9 +367,9 @@ def project(coef, row: int, spacing: float, length: float, n_path: int, px, py, 
         g = rx * d1x + ry * d1y
         speed2 = d1x**2 + d1y**2
         dg = max(speed2 + rx * d2x + ry * d2y, 0.2 * speed2)
-        du = min(max(-g / dg, -window / h), window / h)
+        du = min(max(-g / dg, -window * inv_h), window * inv_h)
         s_new = min(max(s + du * h, 0.0), length)
-        du = (s_new - s) / h
+        du = (s_new - s) * inv_h
         s = s_new
     # the point at the last step's result, to first order in the last (tiny) correction
     return s, norm(vx + d1x * du - px, vy + d1y * du - py)
@@ -401,8 +408,8 @@ def cost_terms(e, e_phi, change, progress, time_fraction, success, failed, forfe
     """``out[i]`` ``(8,)``: the cost reward's unweighted terms (:data:`COST_TERMS`;
     :func:`robotino_gym.envs.core.reward_terms`); ``change`` is ``mean((a - a_prev)^2)`` and
     ``forfeit`` the cost of the steps left, charged on a failing step."""
-    out[i, 0] = -e / POSITION_SCALE
-    out[i, 1] = -abs(e_phi) / HEADING_SCALE
+    out[i, 0] = -e * (1.0 / POSITION_SCALE)
+    out[i, 1] = -abs(e_phi) * (1.0 / HEADING_SCALE)
     out[i, 2] = -change
     out[i, 3] = progress
     out[i, 4] = -time_fraction
@@ -466,7 +473,7 @@ def write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, c
     dy = robot[i, R_REF + 1] - ey
     _put(frames, i, O_POSITION, (c * dx + sn * dy) * inv_pos)
     _put(frames, i, O_POSITION + 1, (c * dy - sn * dx) * inv_pos)
-    _put(frames, i, O_HEADING, wrap(robot[i, R_REF + 2] - ephi) / np.pi)
+    _put(frames, i, O_HEADING, wrap(robot[i, R_REF + 2] - ephi) * INV_PI)
     vx, vy = robot[i, R_VEL], robot[i, R_VEL + 1]
     _put(frames, i, O_FEEDFORWARD, (c * vx + sn * vy) * inv_v)
     _put(frames, i, O_FEEDFORWARD + 1, (c * vy - sn * vx) * inv_v)
@@ -485,12 +492,12 @@ def write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, c
         px, py = qx - ex, qy - ey
         _put(frames, i, O_PREVIEW + 3 * k, (c * px + sn * py) / PREVIEW_SCALE)
         _put(frames, i, O_PREVIEW + 1 + 3 * k, (c * py - sn * px) / PREVIEW_SCALE)
-        _put(frames, i, O_PREVIEW + 2 + 3 * k, wrap(qphi - ephi) / np.pi)
+        _put(frames, i, O_PREVIEW + 2 + 3 * k, wrap(qphi - ephi) * INV_PI)
     x, y, phi_path, tx, ty = path_at(coef, row, spacing, length, n_path, s_est)
     ox, oy = ex - x, ey - y
     j = O_PREVIEW + 3 * k_points  # the end of the preview points
     _put(frames, i, j + O_LATERAL, (tx * oy - ty * ox) * inv_pos)
-    _put(frames, i, j + O_PATH_HEADING, wrap(phi_path - ephi) / np.pi)
+    _put(frames, i, j + O_PATH_HEADING, wrap(phi_path - ephi) * INV_PI)
     progress = (
         robot[i, R_TAU] / meta[row, M_DURATION] if icfg[K_KIND] == TRACKING else s_est / length
     )
@@ -633,8 +640,9 @@ def step_robot(
         pending[i, latency - 1, 2] = cw
         if not clean:
             cu, cv, cw = au, av, aw
+    k_plant = i if plant.shape[0] > 1 else 0  # a shared plant vector has one row
     plant_step(
-        icfg[K_PLANT], plant, i, state, cu, cv, cw, icfg[K_ACTION] == VOLTAGE, dt, scratch, i
+        icfg[K_PLANT], plant, k_plant, state, cu, cv, cw, icfg[K_ACTION] == VOLTAGE, dt, scratch, i
     )
     for k in range(size):
         state[i, k] = scratch[i, k]
@@ -774,7 +782,7 @@ def prefetch_tables(i, icfg, cfg, robot, ints, ref, coef, meta, counts) -> None:
     tracking = icfg[K_KIND] == TRACKING
     # the samples reference_at reads: at tau, and (tracking) at the preview times
     for k in range(icfg[K_PREVIEW] + 1 if tracking else 1):
-        j, b = _samples_around((tau + cfg[C_PREVIEW_TIME] * k) / dt, n_ref, ref.shape[1])
+        j, b = _samples_around((tau + cfg[C_PREVIEW_TIME] * k) * (1.0 / dt), n_ref, ref.shape[1])
         prefetch(ref, (row, j, 0))
         prefetch(ref, (row, b, 5))
     # the cubics project and path_at read: at the arc length, and (path) at the preview points

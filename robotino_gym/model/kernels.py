@@ -38,7 +38,7 @@ _S3 = math.sqrt(3.0)
 @njit(cache=True)
 def wrap(a: float) -> float:
     """``a`` wrapped to ``(-pi, pi]`` (:func:`robotino_gym.model.wrap_angle`)."""
-    return a - 2.0 * math.pi * math.ceil((a - math.pi) / (2.0 * math.pi))
+    return a - 2.0 * math.pi * math.ceil((a - math.pi) * (0.5 / math.pi))
 
 
 @njit(cache=True)
@@ -243,7 +243,8 @@ def plant_step(code, p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None
     ``state`` ``(N, state_size)`` advanced by ``dt > 0``.
 
     ``code`` is :func:`plant_code`, row ``k`` of ``p`` the robot's :func:`plant_vector` (writable:
-    the first-order step keeps its dt-dependent constants there, :data:`STEP_DT` ...);
+    the first-order step keeps its dt-dependent constants there, :data:`STEP_DT` ...; a row
+    that several robots share is filled beforehand with :func:`prepare_step`);
     ``(cu, cv, cw)`` is the body-twist set-point or, with ``voltage_input`` (motor plant only),
     the wheel voltages of the nominal supply (:meth:`MotorPlant.step_voltage`). ``state`` and
     ``out`` are distinct arrays. No checks: see :mod:`robotino_gym.model.plants` for the models.
@@ -287,9 +288,10 @@ def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
         state[i, 4] - target_v,
         state[i, 5] - target_w,
     )
-    n_panels = max(1, math.ceil(dt / p[k, PANEL]))
     phi = state[i, 2]
-    if n_panels == 1:  # the step's constants, computed once per robot and dt
+    # one panel: the step's constants, computed once per plant vector and dt (STEP_DT == dt)
+    n_panels = 1 if p[k, STEP_DT] == dt else max(1, math.ceil(dt / p[k, PANEL]))
+    if n_panels == 1:
         if p[k, STEP_DT] != dt:
             _first_order_constants(p, k, dt)
         out[i, 3] = target_u + delta_u * p[k, _DECAY]
@@ -327,6 +329,14 @@ def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
     out[i, 6] = state[i, 6] + q1 * to_motor
     out[i, 7] = state[i, 7] + q2 * to_motor
     out[i, 8] = state[i, 8] + q3 * to_motor
+
+
+@njit(cache=True)
+def prepare_step(code, p, k, dt) -> None:
+    """Fill row ``k`` of ``p``'s dt-dependent step constants now rather than at its first step
+    (:func:`plant_step`), so that a row shared by robots stepped in parallel is only read."""
+    if code == FIRST_ORDER and max(1, math.ceil(dt / p[k, PANEL])) == 1:
+        _first_order_constants(p, k, dt)
 
 
 @njit(cache=True, inline="always")

@@ -120,7 +120,7 @@ def body_to_world(twist: ArrayLike, phi: ArrayLike) -> NDArray[np.float64]:
 def wrap_angle(a: ArrayLike) -> NDArray[np.float64]:
     """Wrap angles to ``(-pi, pi]``."""
     a = np.asarray(a, dtype=float)
-    return a - 2.0 * np.pi * np.ceil((a - np.pi) / (2.0 * np.pi))
+    return a - 2.0 * np.pi * np.ceil((a - np.pi) * (0.5 / np.pi))
 
 
 def wheel_speeds(twist: ArrayLike, params: RobotinoParams | None = None) -> NDArray[np.float64]:

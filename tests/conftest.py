@@ -1,11 +1,45 @@
 """Test-suite configuration: reproducible property tests under CI, shared fixtures."""
 
+import hashlib
 import json
 import os
 from pathlib import Path
 
 import pytest
 from hypothesis import settings
+
+import robotino_gym
+
+
+def _drop_stale_kernel_caches() -> None:
+    """Delete the package's Numba caches when any of its sources changed since they were built.
+
+    Numba checks a cached function against its own file only: a kernel that calls a kernel of
+    another module (the step calls the plant) keeps its old machine code when only that other
+    module is edited. Installs replace every file and so every cache; in a working tree this
+    hook does it before the tests run (caches under ``NUMBA_CACHE_DIR`` are left alone).
+    """
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    package = Path(robotino_gym.__file__).parent
+    sources = sorted(package.rglob("*.py"))
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in sources)).hexdigest()
+    stamp = package / "__pycache__" / "kernel-sources.sha256"
+    try:
+        if stamp.read_text() == digest:
+            return
+    except OSError:
+        pass
+    for cached in [*package.rglob("*.nbi"), *package.rglob("*.nbc")]:
+        cached.unlink(missing_ok=True)
+    try:
+        stamp.parent.mkdir(exist_ok=True)
+        stamp.write_text(digest)
+    except OSError:  # a read-only package: Numba caches elsewhere
+        pass
+
+
+_drop_stale_kernel_caches()
 
 # CI runs every property test on the same examples (derandomized), so a red run can be
 # reproduced and a green one means the same thing each time; locally examples stay random.

@@ -100,9 +100,9 @@ def test_batch_equals_each_robot_alone(name, options, voltage):
 
 def test_plant_vector_layout():
     """Named entries are distinct, inside the vector, and carry the plant's values (the other
-    upper-case names are plant codes, the size and Numba options)."""
+    upper-case names are plant codes, the size, Numba options and the series' bound)."""
     codes = ("KINEMATIC", "FIRST_ORDER", "MOTOR", "FIRMWARE", "PID", "PLANT_VECTOR_SIZE",
-             "UNCOUNTED", "COUNTED")  # fmt: skip
+             "UNCOUNTED", "COUNTED", "SMALL_ANGLE")  # fmt: skip
     names = [n for n in dir(kernels) if n.isupper() and n[0] != "_" and n not in codes]
     used = []
     for name in names:
@@ -168,3 +168,21 @@ def test_kernels_run_as_python_without_jit():
         for j in range(2):
             np.testing.assert_allclose(got[k], s[j], rtol=0, atol=1e-12)
             k += 1
+
+
+def test_small_turns_by_series_agree_with_libm():
+    """``kernels.turn`` sums series below ``SMALL_ANGLE``: within two ulps of libm's sine and
+    cosine there and on either side of the switch, its sinc within two ulps of ``sin x / x``."""
+    import math
+
+    rng = np.random.default_rng(0)
+    a = kernels.SMALL_ANGLE
+    edges = np.nextafter(a, 0.0) * np.array([1.0, -1.0])
+    x = np.concatenate([rng.uniform(-a, a, 20000), np.linspace(-a, a, 2001), edges,
+                        [0.0, -0.0, 1e-300, a, -a, 1.0, -3.0]])  # fmt: skip
+    for xi in x.tolist():
+        s, c, ratio = kernels.turn(xi)
+        assert abs(s - math.sin(xi)) <= 2 * np.spacing(abs(math.sin(xi))), xi
+        assert abs(c - math.cos(xi)) <= 2 * np.spacing(abs(math.cos(xi))), xi
+        exact = math.sin(xi) / xi if xi != 0.0 else 1.0
+        assert abs(ratio - exact) <= 2 * np.spacing(1.0), xi

@@ -47,16 +47,39 @@ def sinc(x: float) -> float:
     return math.sin(x) / x if x != 0.0 else 1.0
 
 
+#: Angles [rad] below which :func:`turn` sums series instead of calling libm.
+SMALL_ANGLE = 0.1
+
+
+@njit(cache=True)
+def turn(x: float):
+    """``(sin x, cos x, sinc x)`` of the turn ``x`` [rad] of one integration step or node.
+
+    Such turns are small (the motor plant's inner periods turn by about 1e-3 rad): below
+    :data:`SMALL_ANGLE` the Taylor series to ``x^9``, ``x^10`` and ``x^8`` (truncation errors
+    below 3e-18; the sums agree with libm to two ulps) take a fraction of a libm call's time;
+    beyond, libm and :func:`sinc`.
+    """
+    if abs(x) < SMALL_ANGLE:
+        x2 = x * x
+        sc = 1.0 + x2 * (-1.0 / 6 + x2 * (1.0 / 120 + x2 * (-1.0 / 5040 + x2 * (1.0 / 362880))))
+        c = 1.0 + x2 * (
+            -0.5 + x2 * (1.0 / 24 + x2 * (-1.0 / 720 + x2 * (1.0 / 40320 + x2 * (-1.0 / 3628800))))
+        )
+        return x * sc, c, sc
+    return math.sin(x), math.cos(x), sinc(x)
+
+
 @njit(cache=True)
 def arc(x: float, y: float, phi: float, u: float, v: float, w: float, dt: float):
     """The pose ``(x, y, phi)`` after the constant body twist ``(u, v, w)`` for ``dt``: exact
     (circular arc, :func:`robotino_gym.model.kinematics.integrate_pose`)."""
     dphi = w * dt
     half = 0.5 * dphi
-    heading = phi + half
-    chord = dt * sinc(half)
-    c = math.cos(heading) * chord
-    s = math.sin(heading) * chord
+    ts, tc, ratio = turn(half)
+    hc, hs = math.cos(phi), math.sin(phi)
+    c = (hc * tc - hs * ts) * (dt * ratio)  # cos(phi + half) times the chord over the speed
+    s = (hs * tc + hc * ts) * (dt * ratio)
     return x + c * u - s * v, y + s * u + c * v, phi + dphi
 
 
@@ -300,15 +323,17 @@ def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
         int_u = target_u * dt + delta_u * t_u * p[k, _GROWTH]
         int_v = target_v * dt + delta_v * t_v * p[k, _GROWTH + 1]
         int_w = target_w * dt + delta_w * t_w * p[k, _GROWTH + 2]
-        sx = sy = 0.0
+        # the nodes' velocities in the frame of the step's start heading, turned once at the end
+        bx = by = 0.0
         for j in range(4):
             t, weight, nd = p[k, _NT + j], p[k, _NW + j], _ND + 3 * j
             u = target_u + delta_u * p[k, nd]
             v = target_v + delta_v * p[k, nd + 1]
-            heading = phi + target_w * t + delta_w * t_w * (1.0 - p[k, nd + 2])
-            c, s = math.cos(heading), math.sin(heading)
-            sx += weight * (c * u - s * v)
-            sy += weight * (s * u + c * v)
+            s, c, _ = turn(target_w * t + delta_w * t_w * (1.0 - p[k, nd + 2]))
+            bx += weight * (c * u - s * v)
+            by += weight * (s * u + c * v)
+        hc, hs = math.cos(phi), math.sin(phi)
+        sx, sy = hc * bx - hs * by, hs * bx + hc * by
     else:
         out[i, 3] = target_u + delta_u * math.exp(-dt / t_u)
         out[i, 4] = target_v + delta_v * math.exp(-dt / t_v)
@@ -486,10 +511,10 @@ def _arc_step(x, y, hc, hs, zu, zv, w, h):
     Returns ``(x, y, hc, hs)``.
     """
     half = 0.5 * h * w
-    tc, ts = math.cos(half), math.sin(half)
+    ts, tc, ratio = turn(half)
     mc, ms = _cmul(hc, hs, tc, ts)  # heading at mid-step
     du, dv = _cmul(zu, zv, mc, ms)
-    k = h * sinc(half)
+    k = h * ratio
     hc, hs = _cmul(mc, ms, tc, ts)
     return x + du * k, y + dv * k, hc, hs
 
@@ -625,7 +650,8 @@ def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
             dw = w - w_inf
             spin = c_cor * h * (w_inf + e_rot_half * dw)  # Coriolis angle of the period
             lam_r, lam_i = a_tr * h, spin  # lambda h, with z = u + i v
-            dec_r, dec_i = e_tr * math.cos(-spin), e_tr * math.sin(-spin)  # exp(-lambda h)
+            s_spin, c_spin, _ = turn(spin)
+            dec_r, dec_i = e_tr * c_spin, -e_tr * s_spin  # exp(-lambda h)
             # 1 / (lambda h), one division for both quotients below: |lambda h|^2 is formed
             # directly (no scaling), exact enough far from overflow and underflow
             inv_l2 = 1.0 / (lam_r * lam_r + lam_i * lam_i)

@@ -783,7 +783,8 @@ def prefetch_tables(i, icfg, cfg, robot, ints, ref, coef, meta, counts) -> None:
     # the samples reference_at reads: at tau, and (tracking) at the preview times
     for k in range(icfg[K_PREVIEW] + 1 if tracking else 1):
         j, b = _samples_around((tau + cfg[C_PREVIEW_TIME] * k) * (1.0 / dt), n_ref, ref.shape[1])
-        prefetch(ref, (row, j, 0))
+        prefetch(ref, (row, j, 0))  # sample j (on the grid) may span two lines
+        prefetch(ref, (row, j, 5))
         prefetch(ref, (row, b, 5))
     # the cubics project and path_at read: at the arc length, and (path) at the preview points
     spacing, length = meta[row, M_SPACING], meta[row, M_LENGTH]

@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
 
-from robotino_gym.model.kernels import UNCOUNTED
+from robotino_gym._jit import CONTRACT, UNCOUNTED
 
 #: Keys of :func:`summarise`, in report order, with their units.
 METRIC_UNITS: dict[str, str] = {
@@ -97,7 +97,7 @@ SUMS = ("sum_sq_path", "max_path", "sum_sq_tracking", "max_tracking", "sum_sq_he
 N_SUMS = len(SUMS)
 
 
-@njit(cache=True, **UNCOUNTED)
+@njit(cache=True, **UNCOUNTED, **CONTRACT)
 def accumulate(sums, i: int, start: int, path_deviation, tracking_error, heading_error) -> None:
     """Add one step to the running sums ``sums[i, start : start + N_SUMS]``: path deviation
     [m], tracking error [m], heading error [rad]."""
@@ -109,7 +109,7 @@ def accumulate(sums, i: int, start: int, path_deviation, tracking_error, heading
     sums[i, start + 4] += h * h
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def summarise(
     out, j: int, steps: int, sums, i: int, start: int, goal_error: float, transport_time: float,
     planned_time: float, success: bool, collision: bool,

@@ -102,7 +102,7 @@ def test_plant_vector_layout():
     """Named entries are distinct, inside the vector, and carry the plant's values (the other
     upper-case names are plant codes, the size, Numba options and the series' bound)."""
     codes = ("KINEMATIC", "FIRST_ORDER", "MOTOR", "FIRMWARE", "PID", "PLANT_VECTOR_SIZE",
-             "UNCOUNTED", "COUNTED", "SMALL_ANGLE")  # fmt: skip
+             "UNCOUNTED", "COUNTED", "CONTRACT", "SMALL_ANGLE")  # fmt: skip
     names = [n for n in dir(kernels) if n.isupper() and n[0] != "_" and n not in codes]
     used = []
     for name in names:

@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from robotino_gym._jit import CONTRACT
 from robotino_gym.model.kernels import wrap
 from robotino_gym.model.kinematics import world_to_body, wrap_angle
 from robotino_gym.model.params import IDENTIFIED_K, IDENTIFIED_T, RobotinoParams
@@ -167,20 +168,20 @@ def limit_twist(twist: ArrayLike, max_speed: float, max_yaw_rate: float) -> NDAr
 
 
 # --- compiled kernels of one robot (the environments' residual action uses them) --------------
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def limit(u: float, v: float, w: float, max_speed: float, max_yaw_rate: float):
     """:func:`limit_twist` of one twist: ``(u, v, w)`` limited."""
     scale = min(1.0, max_speed / max(math.hypot(u, v), 1e-300))
     return u * scale, v * scale, min(max(w, -max_yaw_rate), max_yaw_rate)
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def cascade_body(e0, e1, e2, f0, f1, f2, k_p, k_heading, max_speed, max_yaw_rate):
     """:func:`cascade_twist_body` of one robot: ``ff + k_p e`` (4.8)-(4.10), limited."""
     return limit(f0 + k_p * e0, f1 + k_p * e1, f2 + k_heading * e2, max_speed, max_yaw_rate)
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _cascade_rows(e, ff, k_p, k_heading, max_speed, max_yaw_rate, out):
     for i in range(e.shape[0]):
         out[i, 0], out[i, 1], out[i, 2] = cascade_body(
@@ -189,7 +190,7 @@ def _cascade_rows(e, ff, k_p, k_heading, max_speed, max_yaw_rate, out):
         )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def cascade_command(
     x, y, phi, x_ref, y_ref, phi_ref, vx_ref, vy_ref, w_ref, k_p, k_heading, max_speed,
     max_yaw_rate, du, dv, dw,

@@ -19,7 +19,7 @@ lines of the robot :data:`PREFETCH_AHEAD` places ahead (:func:`prefetch_tables`)
 changes no value.
 
 :func:`step_robots` is compiled without Numba's reference counting
-(:data:`robotino_gym.model.kernels.UNCOUNTED`): it allocates nothing and only indexes arrays
+(:data:`robotino_gym._jit.UNCOUNTED`): it allocates nothing and only indexes arrays
 its caller holds. With counting, every array handed to the inlined per-robot functions was
 counted up and down once per robot, some forty atomic operations per robot step on counters the
 threads share. Every function it hands arrays to is inlined or compiled without counting itself
@@ -52,11 +52,12 @@ from numba import config, njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from robotino_gym._jit import CONTRACT, UNCOUNTED
 from robotino_gym.control.cascade import cascade_command
 from robotino_gym.field.geometry import box_distance
 from robotino_gym.metrics import N_SUMS, accumulate, summarise
 from robotino_gym.model import plants
-from robotino_gym.model.kernels import UNCOUNTED, body_twist, plant_step, wrap
+from robotino_gym.model.kernels import body_twist, plant_step, wrap
 from robotino_gym.model.odometry import dead_reckoning_step
 
 
@@ -264,14 +265,14 @@ N_BOUNDED_STEP = 5
 
 
 # --------------------------------------------------------------------------- table readers
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
 def norm(x: float, y: float) -> float:
     """``sqrt(x**2 + y**2)``: :func:`math.hypot` without its guard against overflow, which
     lengths of metres do not need and which is slow in glibc."""
     return math.sqrt(x * x + y * y)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **CONTRACT)
 def hermite(p0: float, m0: float, p1: float, m1: float, u: float, h: float) -> float:
     """Cubic Hermite interpolation of values ``p`` and slopes ``m`` at ``u`` in [0, 1]."""
     u2 = u * u
@@ -283,7 +284,7 @@ def hermite(p0: float, m0: float, p1: float, m1: float, u: float, h: float) -> f
     return h00 * p0 + h10 * h * m0 + h01 * p1 + h11 * h * m1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **CONTRACT)
 def _samples_around(x: float, n_ref: int, size: int):
     """The reference samples ``(j, j + 1)`` around grid position ``x`` (time over dt), clamped
     to a row's ``n_ref`` samples and the table's ``size`` columns."""
@@ -291,7 +292,7 @@ def _samples_around(x: float, n_ref: int, size: int):
     return j, min(j + 1, size - 1)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
 def reference_at(ref, row: int, n_ref: int, dt: float, tau: float):
     """Reference pose and world velocity ``(x, y, phi, vx, vy, w)`` of table row ``row`` of
     ``ref`` ``(rows, K, 6)`` at reference time ``tau``. Grid times read the table; between grid
@@ -317,21 +318,21 @@ def reference_at(ref, row: int, n_ref: int, dt: float, tau: float):
     )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **CONTRACT)
 def _interval(s: float, spacing: float, length: float, n_path: int):
     x = min(max(s, 0.0), length) * (1.0 / spacing)
     j = min(math.floor(x), n_path - 2)
     return j, x - j
 
 
-@njit(cache=True, error_model="numpy", **UNCOUNTED)
+@njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
 def _cubic(coef, row: int, j: int, d: int, u: float):
     """Value and slope (per unit of ``u``) of coordinate ``d`` of interval ``j``'s cubic."""
     c0, c1, c2, c3 = coef[row, j, 0, d], coef[row, j, 1, d], coef[row, j, 2, d], coef[row, j, 3, d]
     return ((c3 * u + c2) * u + c1) * u + c0, (3.0 * c3 * u + 2.0 * c2) * u + c1
 
 
-@njit(cache=True, error_model="numpy", **UNCOUNTED)
+@njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
 def path_at(coef, row: int, spacing: float, length: float, n_path: int, s: float):
     """Path position, heading and unit tangent ``(x, y, phi, tx, ty)`` of table row ``row``
     (power-form cubics ``coef`` ``(rows, M - 1, 4, 3)``) at arc length ``s`` (clamped to the
@@ -344,7 +345,7 @@ def path_at(coef, row: int, spacing: float, length: float, n_path: int, s: float
     return x, y, phi, tx * inv_speed, ty * inv_speed
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
 def project(coef, row: int, spacing: float, length: float, n_path: int, px, py, s_guess, window):
     """Nearest path point of table row ``row`` to ``(px, py)``, continued from ``s_guess``:
     ``(s, distance)``.
@@ -375,7 +376,7 @@ def project(coef, row: int, spacing: float, length: float, n_path: int, px, py, 
     return s, norm(vx + d1x * du - px, vy + d1y * du - py)
 
 
-@njit(cache=True, error_model="numpy", **UNCOUNTED)
+@njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
 def clearance(boxes, row: int, side: float, px: float, py: float) -> float:
     """Least signed distance of ``(px, py)`` to the rectangles of table row ``row`` of ``boxes``
     ``(rows, n_boxes, 6)`` and to the four walls of a ``side`` square field [m]
@@ -393,7 +394,7 @@ def clearance(boxes, row: int, side: float, px: float, py: float) -> float:
 
 
 # --------------------------------------------------------------------------- reward terms
-@njit(cache=True, error_model="numpy", **UNCOUNTED)
+@njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
 def mean_square_change(a, prev, i: int, n: int) -> float:
     """``mean((a[i] - prev[i])^2)`` over the ``n`` components of row ``i``."""
     total = 0.0
@@ -403,7 +404,7 @@ def mean_square_change(a, prev, i: int, n: int) -> float:
     return total / n
 
 
-@njit(cache=True, error_model="numpy", **UNCOUNTED)
+@njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
 def cost_terms(e, e_phi, change, progress, time_fraction, success, failed, forfeit, out, i):
     """``out[i]`` ``(8,)``: the cost reward's unweighted terms (:data:`COST_TERMS`;
     :func:`robotino_gym.envs.core.reward_terms`); ``change`` is ``mean((a - a_prev)^2)`` and
@@ -418,7 +419,7 @@ def cost_terms(e, e_phi, change, progress, time_fraction, success, failed, forfe
     out[i, 7] = -forfeit if failed else 0.0
 
 
-@njit(cache=True, error_model="numpy", **UNCOUNTED)
+@njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
 def bounded_terms(e, e_phi, speed, ended, change, progress, max_deviation, success, bonus, out, i):
     """``out[i]`` ``(7,)``: the bounded reward's unweighted terms (:data:`BOUNDED_TERMS`;
     :func:`robotino_gym.envs.core.bounded_reward_terms`); ``bonus`` is the completion paid on
@@ -435,7 +436,7 @@ def bounded_terms(e, e_phi, speed, ended, change, progress, max_deviation, succe
     out[i, 6] = bonus if success else 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **CONTRACT)
 def step_cost_bound(weights, max_deviation: float, time_fraction: float) -> float:
     """Largest weighted cost of one step within ``max_deviation`` (cost terms' weights
     ``weights`` in :data:`COST_TERMS` order; :func:`robotino_gym.envs.core.step_cost_bound`)."""
@@ -447,12 +448,12 @@ def step_cost_bound(weights, max_deviation: float, time_fraction: float) -> floa
 
 
 # --------------------------------------------------------------------------- observation
-@njit(cache=True, error_model="numpy", **UNCOUNTED)
+@njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
 def _put(frames, i: int, k: int, value: float) -> None:
     frames[i, 0, k] = min(max(value, -OBS_BOUND), OBS_BOUND)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
 def write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, counts, frames):
     """The observation frame of robot ``i`` on table row ``row`` (layout:
     :data:`OBSERVATION_FIELDS`), each value clipped to ``OBS_BOUND``, into ``frames[i, 0]``."""
@@ -506,7 +507,7 @@ def write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, c
         _put(frames, i, j + O_ACTION + k, prev_action[i, k])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **CONTRACT)
 def clip_action(action, out) -> bool:
     """``action`` as float64 clipped to [-1, 1] into ``out`` (same size); ``False`` (and ``out``
     unspecified) if a value is not finite."""
@@ -520,7 +521,7 @@ def clip_action(action, out) -> bool:
 
 
 # --------------------------------------------------------------------------- one robot
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
 def refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, s_guess, s_est_guess):
     """Path projection of robot ``i``'s true and estimated pose, progress, reference and
     tracking error."""
@@ -544,7 +545,7 @@ def refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, s_gu
     robot[i, R_TRACKING] = norm(x - px, y - py)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
 def _plant_input(i, icfg, cfg, state, robot, actions):
     """Robot ``i``'s action as the plant's input: ``(rate, u, v, w)`` with the reference
     clock's rate."""
@@ -577,7 +578,7 @@ def _plant_input(i, icfg, cfg, state, robot, actions):
     return rate, u, v, w
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
 def _sense(i, icfg, cfg, state, robot, ints, fix_noise, time, clean):
     """Robot ``i``'s sensors after a plant step: measured twist, odometry estimate with its
     localisation fixes (a clean robot sees its true pose and twist)."""
@@ -613,7 +614,7 @@ def _sense(i, icfg, cfg, state, robot, ints, fix_noise, time, clean):
     robot[i, R_EST], robot[i, R_EST + 1], robot[i, R_EST + 2] = x, y, phi
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
 def step_robot(
     i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
     ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
@@ -772,7 +773,7 @@ prefetch: Callable[[Any, tuple[int, ...]], None] = (
 PREFETCH_AHEAD = 2
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
 def prefetch_tables(i, icfg, cfg, robot, ints, ref, coef, meta, counts) -> None:
     """Prefetch the table lines robot ``i``'s next step reads (a hint: no value changes)."""
     row = ints[i, I_ROW]
@@ -796,7 +797,7 @@ def prefetch_tables(i, icfg, cfg, robot, ints, ref, coef, meta, counts) -> None:
 
 
 # --------------------------------------------------------------------------- the batch
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
 def _report(i, robot, ints, out, reward, terminated, truncated) -> None:
     """Column ``i`` of the report ``out`` (:data:`REPORT_FIELDS`)."""
     out[0, i] = reward
@@ -816,7 +817,8 @@ PARALLEL_MIN = 256
 CHUNK = 64
 
 
-@njit(cache=True, error_model="numpy", **UNCOUNTED)  # no reference counting: module docstring
+# no reference counting: see the module docstring
+@njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
 def step_robots(
     start, stop, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action,
     fix_noise, ref, coef, meta, counts, boxes, actions, frames, terms, scratch, out,
@@ -835,7 +837,7 @@ def step_robots(
         _report(i, robot, ints, out, r, te, tr)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@njit(cache=True, parallel=True, error_model="numpy", **CONTRACT)
 def step_batch(
     icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
     ref, coef, meta, counts, boxes, actions, frames, terms, scratch, out,
@@ -851,7 +853,7 @@ def step_batch(
         )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **CONTRACT)
 def episode_metrics(idx, dt, state, robot, ints, meta, out) -> None:
     """Column ``idx[n]`` of ``out`` ``(len(METRIC_UNITS), N)``: the metrics of robot
     ``idx[n]``'s episode so far (:func:`robotino_gym.metrics.summarise`), its transport time
@@ -871,7 +873,7 @@ def episode_metrics(idx, dt, state, robot, ints, meta, out) -> None:
         )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **CONTRACT)
 def reset_robots(
     idx, initial, odo_scale, time_limit, icfg, cfg, state, robot, ints, pending, prev_action,
     ref, coef, meta, counts, frames, terms, out,

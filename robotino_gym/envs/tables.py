@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from robotino_gym._jit import CONTRACT
 from robotino_gym.envs import kernels
 from robotino_gym.envs.tasks import Episode
 from robotino_gym.field import Boxes
@@ -204,7 +205,7 @@ class EpisodeTables:
         return out
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _least_clearance(boxes, row, side, path, m):
     """Least clearance (:func:`robotino_gym.envs.kernels.clearance`) of the first ``m`` path
     samples of ``row``."""
@@ -214,7 +215,7 @@ def _least_clearance(boxes, row, side, path, m):
     return d
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _reference_rows(ref, n_ref, dt, rows, tau, out):
     for i in range(rows.shape[0]):
         r = rows[i]
@@ -223,7 +224,7 @@ def _reference_rows(ref, n_ref, dt, rows, tau, out):
         )
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _path_rows(coef, meta, counts, rows, s, out):
     for i in range(rows.shape[0]):
         r = rows[i]
@@ -233,7 +234,7 @@ def _path_rows(coef, meta, counts, rows, s, out):
         )
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _project_rows(coef, meta, counts, rows, points, guess, window, out):
     for i in range(rows.shape[0]):
         r = rows[i]
@@ -244,7 +245,7 @@ def _project_rows(coef, meta, counts, rows, points, guess, window, out):
         )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _collide_rows(boxes, meta, rows, points, deviation, radius, out):
     for i in range(rows.shape[0]):
         r = rows[i]

@@ -19,6 +19,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from robotino_gym._jit import CONTRACT
+
 __all__ = [
     "Boxes",
     "Obstacle",
@@ -125,7 +127,7 @@ class Boxes:
         return out.reshape(*p.shape[:-1], len(self.names))
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def box_distance(px, py, cx, cy, hx, hy, cos, sin):
     """Signed distance [m] from ``(px, py)`` to one oriented rectangle: centre ``(cx, cy)``, half
     extents ``(hx, hy)`` along its own axes, facing ``(cos, sin)``; negative inside (compiled,
@@ -138,7 +140,7 @@ def box_distance(px, py, cx, cy, hx, hy, cos, sin):
     return math.sqrt(ox * ox + oy * oy) + inside
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _box_distance_rows(points, centers, half, cos, sin, out):
     for n in range(points.shape[0]):
         for m in range(centers.shape[0]):
@@ -227,13 +229,13 @@ def local_segment_box_distance(
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _segment_box_rows(a, b, half, out):
     for n in range(a.shape[0]):
         out[n] = segment_box_gap(a[n, 0], a[n, 1], b[n, 0], b[n, 1], half[n, 0], half[n, 1])
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def segment_box_gap(ax, ay, bx, by, hx, hy):
     """:func:`local_segment_box_distance` of one segment ``(ax, ay) -> (bx, by)`` and one
     rectangle of half extents ``(hx, hy)`` centred at the origin (compiled)."""

@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from robotino_gym._jit import CONTRACT
 from robotino_gym.field.geometry import WALL_NAMES, Boxes, Obstacle, box_distance, wall_distance
 from robotino_gym.model.params import CHASSIS_RADIUS
 
@@ -160,7 +161,7 @@ class _FieldQueries:
         return self.obstacle_names[int(i)], float(d)
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _nearest_rows(points, centers, half, cos, sin, side, d, index):
     """The least of :meth:`LLSFField.distances` of each point and its index (the first on a
     tie, as ``argmin``)."""

@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import csr_array
 from scipy.sparse.csgraph import shortest_path
 
+from robotino_gym._jit import CONTRACT
 from robotino_gym.field.geometry import Boxes, Obstacle, segment_box_gap
 from robotino_gym.field.llsf import ROBOT_RADIUS, Field, LLSFField, Location
 from robotino_gym.trajectory.spline import natural_index_spline
@@ -151,7 +152,7 @@ def _clear_of_boxes(a: ArrayLike, b: ArrayLike, boxes: Boxes, inflate: float) ->
     return clear.reshape(shape)
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _clear_rows(a, b, centers, half, cos, sin, reach, inflate, out):
     for n in range(a.shape[0]):
         ax, ay = a[n, 0], a[n, 1]

@@ -20,14 +20,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from robotino_gym._jit import CONTRACT, COUNTED, UNCOUNTED
 from robotino_gym.model.wheel_controller import DiscretePID
-
-#: Numba options of a kernel compiled without reference counting (Numba's ``_nrt``), for kernels
-#: that allocate nothing and only index the arrays their callers hold (see
-#: :func:`robotino_gym.envs.kernels.step_robots`); :data:`COUNTED` keeps it on where a kernel
-#: allocates, also when a kernel without calls it.
-UNCOUNTED: dict[str, Any] = {"_nrt": False}
-COUNTED: dict[str, Any] = {"_nrt": True}
 
 #: Plant codes of :func:`plant_step`.
 KINEMATIC, FIRST_ORDER, MOTOR = 0, 1, 2
@@ -35,13 +29,13 @@ KINEMATIC, FIRST_ORDER, MOTOR = 0, 1, 2
 _S3 = math.sqrt(3.0)
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def wrap(a: float) -> float:
     """``a`` wrapped to ``(-pi, pi]`` (:func:`robotino_gym.model.wrap_angle`)."""
     return a - 2.0 * math.pi * math.ceil((a - math.pi) * (0.5 / math.pi))
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def sinc(x: float) -> float:
     """``sin(x) / x``, 1 at 0."""
     return math.sin(x) / x if x != 0.0 else 1.0
@@ -51,7 +45,7 @@ def sinc(x: float) -> float:
 SMALL_ANGLE = 0.1
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def turn(x: float):
     """``(sin x, cos x, sinc x)`` of the turn ``x`` [rad] of one integration step or node.
 
@@ -70,7 +64,7 @@ def turn(x: float):
     return math.sin(x), math.cos(x), sinc(x)
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def arc(x: float, y: float, phi: float, u: float, v: float, w: float, dt: float):
     """The pose ``(x, y, phi)`` after the constant body twist ``(u, v, w)`` for ``dt``: exact
     (circular arc, :func:`robotino_gym.model.kinematics.integrate_pose`)."""
@@ -83,7 +77,7 @@ def arc(x: float, y: float, phi: float, u: float, v: float, w: float, dt: float)
     return x + c * u - s * v, y + s * u + c * v, phi + dphi
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def body_twist(q1: float, q2: float, q3: float, wheel_distance: float):
     """``(u, v, w) = T^-1 q`` from wheel surface speeds (2.22)."""
     return (
@@ -93,7 +87,7 @@ def body_twist(q1: float, q2: float, q3: float, wheel_distance: float):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def wheel_speeds(u: float, v: float, w: float, wheel_distance: float):
     """``q = T (u, v, w)`` (2.11)."""
     lw = wheel_distance * w
@@ -260,7 +254,7 @@ def _motor_entries(plant) -> list[tuple[int | slice, Any]]:
 
 
 # --- plant step ----------------------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", **CONTRACT)
 def plant_step(code, p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
     """One robot's plant step: row ``i`` of ``out`` ``(N, >= state_size)`` is row ``i`` of
     ``state`` ``(N, state_size)`` advanced by ``dt > 0``.
@@ -282,7 +276,7 @@ def plant_step(code, p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None
         _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", **CONTRACT)
 def _kinematic_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
     u, v, w = cu, cv, cw
     out[i, 0], out[i, 1], out[i, 2] = arc(state[i, 0], state[i, 1], state[i, 2], u, v, w, dt)
@@ -300,7 +294,7 @@ _N0, _N1, _N2, _N3 = (float(x) for x in _NODES)
 _W0, _W1, _W2, _W3 = (float(x) for x in _WEIGHTS)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", **CONTRACT)
 def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
     # twist: exact zero-order hold; heading and encoders: closed form (see FirstOrderPlant)
     t_u, t_v, t_w = p[k, _T], p[k, _T + 1], p[k, _T + 2]
@@ -356,7 +350,7 @@ def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
     out[i, 8] = state[i, 8] + q3 * to_motor
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def prepare_step(code, p, k, dt) -> None:
     """Fill row ``k`` of ``p``'s dt-dependent step constants now rather than at its first step
     (:func:`plant_step`), so that a row shared by robots stepped in parallel is only read."""
@@ -364,7 +358,7 @@ def prepare_step(code, p, k, dt) -> None:
         _first_order_constants(p, k, dt)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", **CONTRACT)
 def _first_order_constants(p, k, dt) -> None:
     """Fill row ``k``'s step constants (:data:`STEP_DT` ... :data:`NODE_DECAY`) for a one-panel
     step of ``dt``, with the operations of the general step (:func:`_gl_term`)."""
@@ -380,7 +374,7 @@ def _first_order_constants(p, k, dt) -> None:
     p[k, STEP_DT] = dt
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _gl_node(k, n_panels, dt):
     """Time and weight of node ``k`` of the composite rule over ``[0, dt]``."""
     panel, i = k // 4, k % 4
@@ -393,7 +387,7 @@ def _gl_node(k, n_panels, dt):
     return start + half + half * node, half * weight
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _gl_term(k, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
     """Node ``k`` of the composite rule: weight times the world velocity ``(x', y')``."""
     t, weight = _gl_node(k, n_panels, dt)
@@ -405,7 +399,7 @@ def _gl_term(k, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
     return weight * (c * u - s * v), weight * (s * u + c * v)
 
 
-@njit(cache=True, **COUNTED)  # its explicit stack is allocated
+@njit(cache=True, **COUNTED, **CONTRACT)  # its explicit stack is allocated
 def _gl_sum(n, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
     """Sum of the ``n`` nodes in the pairwise order of ``numpy.sum``: blocks of at most 128
     nodes, halved recursively (without recursion here: an explicit stack, for long steps)."""
@@ -444,7 +438,7 @@ def _gl_sum(n, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
             break
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _gl_block(lo, n, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
     """Sum of the nodes ``lo, ..., lo + n - 1``, ``n <= 128``, as ``numpy.sum`` adds them."""
     if n < 8:
@@ -473,7 +467,7 @@ def _gl_block(lo, n, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
     return rx, ry
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _gl_column(first, end, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw):
     """Sum of the nodes ``first, first + 8, ...`` before ``end``, in order."""
     rx, ry = _gl_term(first, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw)
@@ -486,24 +480,24 @@ def _gl_column(first, end, n_panels, dt, phi, tu, tv, tw, du, dv, dw, cu, cv, cw
 
 # --- motor plant ---------------------------------------------------------------------------------
 # Complex numbers are (real, imaginary) pairs of floats.
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _cmul(ar, ai, br, bi):
     """``(ar + i ai) (br + i bi)``."""
     return ar * br - ai * bi, ar * bi + ai * br
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _clip(x, limit):
     return min(max(x, -limit), limit)
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _wheel_forces_to_body(f1, f2, f3, ll):
     """``T^T f``: body force and torque from the wheel forces (SPEC 3 step 2)."""
     return _S3 / 2 * (f3 - f1), 0.5 * (f1 + f3) - f2, ll * (f1 + f2 + f3)
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _arc_step(x, y, hc, hs, zu, zv, w, h):
     """Advance world position ``x + i y`` and heading phasor ``hc + i hs = e^{i phi}`` along an
     arc: the body twist ``z = zu + i zv``, ``w`` is constant over ``h``; the displacement is
@@ -519,7 +513,7 @@ def _arc_step(x, y, hc, hs, zu, zv, w, h):
     return x + du * k, y + dv * k, hc, hs
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _pid(e, integral, derivative, previous, kp, c_i, a_d, b_d, limit):
     """One sample of :meth:`DiscretePID.step` for one wheel, output limits ``+-limit``:
     ``(output, integral, derivative)``; the new previous error is ``e``."""
@@ -536,7 +530,7 @@ def _pid(e, integral, derivative, previous, kp, c_i, a_d, b_d, limit):
 
 # compiled on its own without reference counting (it allocates nothing), so that the
 # environments' step kernels, which are compiled without, need not inline it
-@njit(cache=True, **UNCOUNTED)
+@njit(cache=True, **UNCOUNTED, **CONTRACT)
 def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
     n = max(1, math.floor(dt * p[k, INNER_RATE] + 0.5))  # round half up
     h = dt / n
@@ -706,7 +700,7 @@ def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
         out[i, 21], out[i, 22], out[i, 23] = e1, e2, e3
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _box_solve(b1, b2, b3, diag, off, limit, iterations):
     """Impulses ``p`` of ``A p = b`` with ``|p_j| <= limit``, ``A = (d - o) I + o 1 1^T``.
 
@@ -728,7 +722,7 @@ def _box_solve(b1, b2, b3, diag, off, limit, iterations):
     return p1, p2, p3
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def step_rows(code, vectors, states, commands, voltage_input, dt, out) -> None:
     """:func:`plant_step` for every row: ``vectors`` ``(B, P)`` (or ``(1, P)``, shared by all
     rows), ``states`` and ``out`` ``(B, S)``, ``commands`` ``(B, 3)``."""

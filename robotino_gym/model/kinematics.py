@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from robotino_gym._jit import CONTRACT
 from robotino_gym.model import kernels
 from robotino_gym.model.params import RobotinoParams
 
@@ -183,7 +184,7 @@ def integrate_pose(pose: ArrayLike, twist: ArrayLike, dt: ArrayLike) -> NDArray[
     return out.reshape(*shape, 3)
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _integrate_rows(pose, twist, dt, out):
     for n in range(pose.shape[0]):
         out[n, 0], out[n, 1], out[n, 2] = kernels.arc(

@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from robotino_gym._jit import CONTRACT
 from robotino_gym.model import kernels, kinematics
 from robotino_gym.model.params import RobotinoParams
 
@@ -86,7 +87,7 @@ def dead_reckoning(
     return out[0].reshape(*shape, 3), out[1].reshape(*shape, 3)
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _dead_reckoning_rows(pose, increments, per_count, wheel_distance, out):
     for n in range(pose.shape[0]):
         x, y, phi, u, v, w = odometry_update(
@@ -97,7 +98,7 @@ def _dead_reckoning_rows(pose, increments, per_count, wheel_distance, out):
         out[1, n, 0], out[1, n, 1], out[1, n, 2] = u, v, w
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def odometry_update(x, y, phi, inc_1, inc_2, inc_3, per_count, wheel_distance):
     """One robot's dead reckoning from its (calibration-scaled) count increments: the wheel
     travel ``increments * per_count`` [m] through ``T^-1`` into the body displacement, driven
@@ -109,7 +110,7 @@ def odometry_update(x, y, phi, inc_1, inc_2, inc_3, per_count, wheel_distance):
     return x, y, phi, u, v, w
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def dead_reckoning_step(
     x, y, phi, prev_1, prev_2, prev_3, now_1, now_2, now_3, scale_1, scale_2, scale_3,
     exact, resolution, per_count, wheel_distance,
@@ -127,7 +128,7 @@ def dead_reckoning_step(
     )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, **CONTRACT)
 def _travel(angle_prev, angle_now, per_rad, exact):
     """Count increment between two motor angles (quantised unless ``exact``)."""
     c_prev, c_now = angle_prev * per_rad, angle_now * per_rad

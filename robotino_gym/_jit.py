@@ -1,0 +1,21 @@
+"""Numba options shared by the package's compiled kernels (``@njit(cache=True, **CONTRACT)``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+#: Options of a kernel compiled without reference counting (Numba's ``_nrt``), for kernels that
+#: allocate nothing and only index the arrays their callers hold (see
+#: :func:`robotino_gym.envs.kernels.step_robots`); :data:`COUNTED` keeps it on where a kernel
+#: allocates, also when a kernel without calls it.
+UNCOUNTED: dict[str, Any] = {"_nrt": False}
+COUNTED: dict[str, Any] = {"_nrt": True}
+
+#: Options of every kernel: a product that feeds a sum may be fused into one multiply-add,
+#: rounded once (LLVM's ``contract``; about 8 % off the first-order step). No other fast-math
+#: flag: NaN and infinity keep their meaning, nothing is reassociated, and a robot's numbers stay
+#: the same alone and in any batch (the tests check it bit for bit); they differ from unfused
+#: arithmetic within an ulp per fused operation, and from a machine without FMA instructions.
+CONTRACT: dict[str, Any] = {"fastmath": {"contract"}}
+
+__all__ = ["CONTRACT", "COUNTED", "UNCOUNTED"]

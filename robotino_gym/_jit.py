@@ -12,10 +12,12 @@ UNCOUNTED: dict[str, Any] = {"_nrt": False}
 COUNTED: dict[str, Any] = {"_nrt": True}
 
 #: Options of every kernel: a product that feeds a sum may be fused into one multiply-add,
-#: rounded once (LLVM's ``contract``; about 8 % off the first-order step). No other fast-math
-#: flag: NaN and infinity keep their meaning, nothing is reassociated, and a robot's numbers stay
-#: the same alone and in any batch (the tests check it bit for bit); they differ from unfused
-#: arithmetic within an ulp per fused operation, and from a machine without FMA instructions.
+#: rounded once (LLVM's ``contract``: shorter chains in the step's polynomials and rotations).
+#: No other fast-math flag: NaN and infinity keep their meaning, nothing is reassociated, and a
+#: robot's numbers stay the same alone and in any batch (the tests check it bit for bit). A
+#: fused operation differs from the unfused one by at most half an ulp of its product (more of
+#: the result's own ulps where the sum cancels), so numbers also differ from a machine without
+#: FMA instructions.
 CONTRACT: dict[str, Any] = {"fastmath": {"contract"}}
 
 __all__ = ["CONTRACT", "COUNTED", "UNCOUNTED"]

@@ -1,4 +1,5 @@
-"""Test-suite configuration: reproducible property tests under CI, shared fixtures."""
+"""Test-suite configuration: fresh kernel caches, reproducible property tests under CI, shared
+fixtures."""
 
 import hashlib
 import json
@@ -23,10 +24,12 @@ def _drop_stale_kernel_caches() -> None:
         return
     package = Path(robotino_gym.__file__).parent
     sources = sorted(package.rglob("*.py"))
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in sources)).hexdigest()
+    digest = hashlib.sha256()
+    for path in sources:
+        digest.update(str(path.relative_to(package)).encode() + b"\0" + path.read_bytes())
     stamp = package / "__pycache__" / "kernel-sources.sha256"
     try:
-        if stamp.read_text() == digest:
+        if stamp.read_text() == digest.hexdigest():
             return
     except OSError:
         pass
@@ -34,7 +37,7 @@ def _drop_stale_kernel_caches() -> None:
         cached.unlink(missing_ok=True)
     try:
         stamp.parent.mkdir(exist_ok=True)
-        stamp.write_text(digest)
+        stamp.write_text(digest.hexdigest())
     except OSError:  # a read-only package: Numba caches elsewhere
         pass
 

@@ -3,6 +3,7 @@ robot, and the same kernels run as plain Python."""
 
 import dataclasses
 import json
+import math
 import os
 import subprocess
 import sys
@@ -173,8 +174,6 @@ def test_kernels_run_as_python_without_jit():
 def test_small_turns_by_series_agree_with_libm():
     """``kernels.turn`` sums series below ``SMALL_ANGLE``: within two ulps of libm's sine and
     cosine there and on either side of the switch, its sinc within two ulps of ``sin x / x``."""
-    import math
-
     rng = np.random.default_rng(0)
     a = kernels.SMALL_ANGLE
     edges = np.nextafter(a, 0.0) * np.array([1.0, -1.0])

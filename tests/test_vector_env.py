@@ -157,15 +157,17 @@ def test_sb3_adapter_env_method_and_get_attr_reach_each_sub_env():
         venv.env_method("reset")
 
 
+@pytest.mark.parametrize("disturbances", ["realistic", "none"])
 @pytest.mark.parametrize("plant", ["first_order", "motor"])
-def test_parallel_batch_equals_each_robot_stepped_alone(plant):
+def test_parallel_batch_equals_each_robot_stepped_alone(plant, disturbances):
     """From ``kernels.PARALLEL_MIN`` robots on the batch is stepped on the thread pool; each
-    robot's numbers equal those of the same robot stepped alone, bit for bit."""
+    robot's numbers equal those of the same robot stepped alone, bit for bit (with randomised
+    plants, a plant vector per robot; without, one that every robot reads)."""
     from robotino_gym.envs import kernels
 
     n = kernels.PARALLEL_MIN
     envs = SplineTrackingVectorEnv(
-        num_envs=n, tasks="examples", plant=plant, disturbances="realistic", action="residual"
+        num_envs=n, tasks="examples", plant=plant, disturbances=disturbances, action="residual"
     )
     envs.reset(seed=0)
     core = envs.core
@@ -179,6 +181,8 @@ def test_parallel_batch_equals_each_robot_stepped_alone(plant):
         core.step(actions)
         for i in range(n):
             rows = {name: value[i : i + 1] for name, value in alone.items()}
+            if alone["plant_params"].shape[0] == 1:  # the shared plant vector
+                rows["plant_params"] = alone["plant_params"]
             rows["_out"] = alone["_out"][:, i : i + 1]  # (3, N): a robot's report is a column
             kernels.step_robots(
                 0, 1, core.icfg, core.cfg, core.weight_vector, rows["plant_params"], rows["state"],

@@ -221,7 +221,8 @@ class BatchCore:
         self.plant_params = np.zeros((n if self.randomised else 1, PLANT_VECTOR_SIZE))
         self.plant_params[:] = self._nominal_vector
         if not self.randomised:
-            prepare_step(plant_code(self.nominal_plant), self.plant_params, 0, self.config.dt)
+            dt = self.cfg[kernels.C_DT]  # the step's own dt, so that STEP_DT matches it
+            prepare_step(plant_code(self.nominal_plant), self.plant_params, 0, dt)
         # the plant at rest at the origin: a new episode's state with its start pose put in
         # (the rest of a plant's initial state does not depend on the pose)
         self._rest_state = self.nominal_plant.initial_state(np.zeros(3))

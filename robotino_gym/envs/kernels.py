@@ -36,8 +36,9 @@ row per robot when plants are randomised, else one row that all robots read. Not
 validates: the public ``step`` of the environments checks the action once.
 
 The step divides as little as it can: a division costs several multiplications' time and
-stalls what depends on it, so divisors used more than once (dt, the path's sample spacing, pi)
-are turned into reciprocals that the compiler computes once per step.
+stalls what depends on it, so a divisor used more than once is multiplied by its reciprocal
+instead (dt's and the path's sample spacing's computed once where the compiler sees them
+repeated; those of pi and the reward's scales folded when it compiles).
 """
 
 from __future__ import annotations
@@ -441,8 +442,8 @@ def step_cost_bound(weights, max_deviation: float, time_fraction: float) -> floa
     """Largest weighted cost of one step within ``max_deviation`` (cost terms' weights
     ``weights`` in :data:`COST_TERMS` order; :func:`robotino_gym.envs.core.step_cost_bound`)."""
     total = 0.0
-    total = total + max(weights[0], 0.0) * (max_deviation / POSITION_SCALE)
-    total = total + max(weights[1], 0.0) * (math.pi / HEADING_SCALE)
+    total = total + max(weights[0], 0.0) * (max_deviation * (1.0 / POSITION_SCALE))
+    total = total + max(weights[1], 0.0) * (math.pi * (1.0 / HEADING_SCALE))
     total = total + max(weights[2], 0.0) * 4.0
     return total + max(weights[4], 0.0) * time_fraction
 
@@ -784,7 +785,8 @@ def prefetch_tables(i, icfg, cfg, robot, ints, ref, coef, meta, counts) -> None:
     # the samples reference_at reads: at tau, and (tracking) at the preview times
     for k in range(icfg[K_PREVIEW] + 1 if tracking else 1):
         j, b = _samples_around((tau + cfg[C_PREVIEW_TIME] * k) * (1.0 / dt), n_ref, ref.shape[1])
-        prefetch(ref, (row, j, 0))  # sample j (on the grid) may span two lines
+        # samples j and j + 1 (48 bytes each) span up to three lines: their ends and j's last
+        prefetch(ref, (row, j, 0))
         prefetch(ref, (row, j, 5))
         prefetch(ref, (row, b, 5))
     # the cubics project and path_at read: at the arc length, and (path) at the preview points

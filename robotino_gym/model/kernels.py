@@ -6,9 +6,9 @@ validation (the public functions of :mod:`robotino_gym.model` check their inputs
 the batch; the environments validate the action once and call these kernels directly). Under
 ``NUMBA_DISABLE_JIT=1`` they run as plain Python, for debugging and coverage.
 
-Plant codes (:data:`KINEMATIC`, :data:`FIRST_ORDER`, :data:`MOTOR`) and the per-robot plant
-vector (:func:`plant_vector`) carry everything a plant step needs, so one kernel signature
-serves every plant.
+Plant codes (:data:`KINEMATIC`, :data:`FIRST_ORDER`, :data:`MOTOR`) and the plant vector
+(:func:`plant_vector`; a row per robot, or one row that robots share) carry everything a plant
+step needs, so one kernel signature serves every plant.
 """
 
 from __future__ import annotations
@@ -144,8 +144,8 @@ PID_KP = slice(42, 45)
 PID_KI = slice(45, 48)
 PID_KD = slice(48, 51)
 PID_FILTER = 51  # derivative filter time constant [s]; 0: four inner periods
-# first order, filled by the step itself on its first call with a new dt (one panel only): the
-# step's constants, computed as the step computes them, so using them changes no bit
+# first order, one panel only: the step's dt-dependent constants, filled by prepare_step or by
+# the step on its first call with a new dt (the same exponentials either way)
 STEP_DT = 52  # the dt the entries below hold [s]; 0: none yet
 DECAY = slice(53, 56)  # exp(-dt / T) per body axis
 GROWTH = slice(56, 59)  # -expm1(-dt / T) per body axis
@@ -353,7 +353,9 @@ def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
 @njit(cache=True, **CONTRACT)
 def prepare_step(code, p, k, dt) -> None:
     """Fill row ``k`` of ``p``'s dt-dependent step constants now rather than at its first step
-    (:func:`plant_step`), so that a row shared by robots stepped in parallel is only read."""
+    (:func:`plant_step`), so that a row shared by robots stepped in parallel is only read. Only
+    a first-order plant whose step of ``dt`` is one quadrature panel keeps such constants; for
+    any other plant or ``dt`` this does nothing."""
     if code == FIRST_ORDER and max(1, math.ceil(dt / p[k, PANEL])) == 1:
         _first_order_constants(p, k, dt)
 

@@ -79,7 +79,7 @@ def test_plant_step_equals_plant_api_row(name, options, voltage, dt):
     for j in range(4):
         out = np.full((4, plant.state_size), np.nan)
         u, v, w = inputs[j]
-        kernels.plant_step(code, vectors, j, state.copy(), u, v, w, voltage, dt, out, j)
+        kernels.plant_step(code, vectors, state.copy(), u, v, w, voltage, dt, out, j)
         np.testing.assert_array_equal(out[j], expected[j])
 
 
@@ -141,7 +141,7 @@ for name, options, voltage in CASES:
         for dt in (0.02, 0.0137):
             new = np.empty_like(s)
             u, v, w = inputs[j]
-            kernels.plant_step(code, vectors, j, s, u, v, w, voltage, dt, new, j)
+            kernels.plant_step(code, vectors, s, u, v, w, voltage, dt, new, j)
             s = new
         out.append(s[j].tolist())
 json.dump(out, sys.stdout)

@@ -642,10 +642,7 @@ def step_robot(
         pending[i, latency - 1, 2] = cw
         if not clean:
             cu, cv, cw = au, av, aw
-    k_plant = i if plant.shape[0] > 1 else 0  # a shared plant vector has one row
-    plant_step(
-        icfg[K_PLANT], plant, k_plant, state, cu, cv, cw, icfg[K_ACTION] == VOLTAGE, dt, scratch, i
-    )
+    plant_step(icfg[K_PLANT], plant, state, cu, cv, cw, icfg[K_ACTION] == VOLTAGE, dt, scratch, i)
     for k in range(size):
         state[i, k] = scratch[i, k]
     ints[i, I_STEPS] += 1

@@ -71,9 +71,10 @@ def arc(x: float, y: float, phi: float, u: float, v: float, w: float, dt: float)
     dphi = w * dt
     half = 0.5 * dphi
     ts, tc, ratio = turn(half)
+    chord = dt * ratio  # the chord over the speed
     hc, hs = math.cos(phi), math.sin(phi)
-    c = (hc * tc - hs * ts) * (dt * ratio)  # cos(phi + half) times the chord over the speed
-    s = (hs * tc + hc * ts) * (dt * ratio)
+    c = (hc * tc - hs * ts) * chord  # cos(phi + half) times it
+    s = (hs * tc + hc * ts) * chord
     return x + c * u - s * v, y + s * u + c * v, phi + dphi
 
 
@@ -144,8 +145,8 @@ PID_KP = slice(42, 45)
 PID_KI = slice(45, 48)
 PID_KD = slice(48, 51)
 PID_FILTER = 51  # derivative filter time constant [s]; 0: four inner periods
-# first order, one panel only: the step's dt-dependent constants, filled by prepare_step or by
-# the step on its first call with a new dt (the same exponentials either way)
+# first order, one panel only: the step's dt-dependent constants, filled by prepare_step
+# (beforehand for a shared row, else by the step on its first call with a new dt)
 STEP_DT = 52  # the dt the entries below hold [s]; 0: none yet
 DECAY = slice(53, 56)  # exp(-dt / T) per body axis
 GROWTH = slice(56, 59)  # -expm1(-dt / T) per body axis
@@ -255,19 +256,21 @@ def _motor_entries(plant) -> list[tuple[int | slice, Any]]:
 
 # --- plant step ----------------------------------------------------------------------------------
 @njit(cache=True, inline="always", **CONTRACT)
-def plant_step(code, p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
+def plant_step(code, p, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
     """One robot's plant step: row ``i`` of ``out`` ``(N, >= state_size)`` is row ``i`` of
     ``state`` ``(N, state_size)`` advanced by ``dt > 0``.
 
-    ``code`` is :func:`plant_code`, row ``k`` of ``p`` the robot's :func:`plant_vector` (writable:
-    the first-order step keeps its dt-dependent constants there, :data:`STEP_DT` ...; a row
-    that several robots share is filled beforehand with :func:`prepare_step`);
+    ``code`` is :func:`plant_code`; ``p`` holds the plant vectors (:func:`plant_vector`), one
+    row per robot ``(N, P)`` or one that every robot shares ``(1, P)``. They are writable: the
+    first-order step keeps its dt-dependent constants there (:data:`STEP_DT` ...; a shared row,
+    which robots stepped in parallel read, is filled beforehand with :func:`prepare_step`);
     ``(cu, cv, cw)`` is the body-twist set-point or, with ``voltage_input`` (motor plant only),
     the wheel voltages of the nominal supply (:meth:`MotorPlant.step_voltage`). ``state`` and
     ``out`` are distinct arrays. No checks: see :mod:`robotino_gym.model.plants` for the models.
     Rows are indexed rather than passed as views, so robots stepped in parallel share no
     reference counts.
     """
+    k = i if p.shape[0] > 1 else 0  # the robot's row of p
     if code == KINEMATIC:
         _kinematic_step(p, k, state, cu, cv, cw, dt, out, i)
     elif code == FIRST_ORDER:
@@ -306,11 +309,9 @@ def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
         state[i, 5] - target_w,
     )
     phi = state[i, 2]
-    # one panel: the step's constants, computed once per plant vector and dt (STEP_DT == dt)
-    n_panels = 1 if p[k, STEP_DT] == dt else max(1, math.ceil(dt / p[k, PANEL]))
-    if n_panels == 1:
-        if p[k, STEP_DT] != dt:
-            _first_order_constants(p, k, dt)
+    if p[k, STEP_DT] != dt:  # a new dt: its constants, if it is one panel
+        prepare_step(FIRST_ORDER, p, k, dt)
+    if p[k, STEP_DT] == dt:  # one panel, with the constants of this dt
         out[i, 3] = target_u + delta_u * p[k, _DECAY]
         out[i, 4] = target_v + delta_v * p[k, _DECAY + 1]
         out[i, 5] = target_w + delta_w * p[k, _DECAY + 2]
@@ -329,6 +330,7 @@ def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
         hc, hs = math.cos(phi), math.sin(phi)
         sx, sy = hc * bx - hs * by, hs * bx + hc * by
     else:
+        n_panels = max(1, math.ceil(dt / p[k, PANEL]))
         out[i, 3] = target_u + delta_u * math.exp(-dt / t_u)
         out[i, 4] = target_v + delta_v * math.exp(-dt / t_v)
         out[i, 5] = target_w + delta_w * math.exp(-dt / t_w)
@@ -350,7 +352,7 @@ def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
     out[i, 8] = state[i, 8] + q3 * to_motor
 
 
-@njit(cache=True, **CONTRACT)
+@njit(cache=True, inline="always", **CONTRACT)
 def prepare_step(code, p, k, dt) -> None:
     """Fill row ``k`` of ``p``'s dt-dependent step constants now rather than at its first step
     (:func:`plant_step`), so that a row shared by robots stepped in parallel is only read. Only
@@ -728,7 +730,6 @@ def _box_solve(b1, b2, b3, diag, off, limit, iterations):
 def step_rows(code, vectors, states, commands, voltage_input, dt, out) -> None:
     """:func:`plant_step` for every row: ``vectors`` ``(B, P)`` (or ``(1, P)``, shared by all
     rows), ``states`` and ``out`` ``(B, S)``, ``commands`` ``(B, 3)``."""
-    shared = vectors.shape[0] == 1
     for i in range(states.shape[0]):
-        plant_step(code, vectors, 0 if shared else i, states, commands[i, 0], commands[i, 1],
-                   commands[i, 2], voltage_input, dt, out, i)  # fmt: skip
+        plant_step(code, vectors, states, commands[i, 0], commands[i, 1], commands[i, 2],
+                   voltage_input, dt, out, i)  # fmt: skip

@@ -172,24 +172,30 @@ def test_parallel_batch_equals_each_robot_stepped_alone(plant, disturbances):
     envs.reset(seed=0)
     core = envs.core
     per_robot = ("plant_params", "state", "robot", "ints", "pending", "prev_action", "fix_noise",
-                 "frames", "terms", "_scratch", "_out")  # fmt: skip
+                 "frames", "terms", "_scratch")  # fmt: skip
     alone = {name: getattr(core, name).copy() for name in per_robot}
+    report = np.zeros((kernels.REPORT_SIZE, n))
+    flags = np.zeros((kernels.FLAG_SIZE, n), dtype=bool)
     t = core.tables
     rng = np.random.default_rng(1)
     for _ in range(30):
         actions = rng.uniform(-1.0, 1.0, (n, 3))
-        core.step(actions)
+        batch_obs, *_ = core.step(actions)
         for i in range(n):
             rows = {name: value[i : i + 1] for name, value in alone.items()}
             if alone["plant_params"].shape[0] == 1:  # the shared plant vector
                 rows["plant_params"] = alone["plant_params"]
-            rows["_out"] = alone["_out"][:, i : i + 1]  # (3, N): a robot's report is a column
             kernels.step_robots(
                 0, 1, core.icfg, core.cfg, core.weight_vector, rows["plant_params"], rows["state"],
                 rows["robot"], rows["ints"], rows["pending"], rows["prev_action"],
                 rows["fix_noise"], t.ref, t.coef, t.meta, t.counts, t.boxes, actions[i : i + 1],
-                rows["frames"], rows["terms"], rows["_scratch"], rows["_out"],
+                rows["frames"], rows["terms"], rows["_scratch"], report[:, i : i + 1],
+                flags[:, i : i + 1],
             )  # fmt: skip
+        assert core._last is not None
+        np.testing.assert_array_equal(report, core._last[0])
+        np.testing.assert_array_equal(flags, core._last[1])
+        np.testing.assert_array_equal(alone["frames"].reshape(n, -1), batch_obs)
         if core.done.any():
             break
     for name in per_robot:
@@ -291,7 +297,11 @@ def test_step_kernel_counts_no_references():
     envs.reset(seed=0)
     core = envs.unwrapped.core
     fresh = njit(error_model="numpy", _nrt=False)(kernels.step_robots.py_func)
-    fresh(0, core.n, *core._kernel_arrays(np.zeros((2, 3))), core._out)
+    outputs = (
+        np.zeros((kernels.REPORT_SIZE, 2)),
+        np.zeros((kernels.FLAG_SIZE, 2), dtype=bool),
+    )
+    fresh(0, core.n, *core._kernel_arrays(np.zeros((2, 3))), *outputs)
     (signature,) = fresh.signatures
     code = fresh.inspect_llvm(signature)
     counting = set()

@@ -54,6 +54,10 @@ from robotino_gym.model.odometry import LaserLocalisation
 from robotino_gym.model.plants import POSE, make_plant, randomise_plant
 
 KINDS = ("tracking", "path")
+# rows of the step's report and flags
+F_REWARD = kernels.REPORT_FIELDS["reward"]
+F_TERMINATED = kernels.FLAG_FIELDS["terminated"]
+F_TRUNCATED = kernels.FLAG_FIELDS["truncated"]
 #: Largest arc-length step of one Newton iteration of the nearest-point search [m]: the
 #: search follows the robot along its own branch of a self-crossing path.
 PROJECTION_WINDOW = 0.15
@@ -230,7 +234,12 @@ class BatchCore:
         self.frames = np.zeros((n, self.config.history + 1, self.frame_dim), dtype=np.float32)
         self.terms = np.zeros((n, len(self.term_names)))
         self._scratch = np.zeros((n, size))  # the new plant state
-        self._out = np.zeros((kernels.REPORT_SIZE, n))  # the report of kernels.REPORT_FIELDS
+        # the single env's report, reused every step (the batch step writes a new one, whose
+        # rows it returns as they are)
+        self._report = np.zeros((kernels.REPORT_SIZE, 1))
+        self._flags = np.zeros((kernels.FLAG_SIZE, 1), dtype=bool)
+        # the last step's report (views of it are its infos), until a reset
+        self._last: tuple[NDArray[np.float64], NDArray[np.bool_]] | None = None
 
     # views of the state arrays (writes go through)
     @property
@@ -365,8 +374,9 @@ class BatchCore:
             idx, initial, odo_scale,
             cfg.time_limit_factor * duration + cfg.settle_time, self.icfg, self.cfg, self.state,
             self.robot, ints, self.pending, self.prev_action, t.ref, t.coef, t.meta, t.counts,
-            self.frames, self.terms, self._out,
+            self.frames, self.terms,
         )  # fmt: skip
+        self._last = None
 
     def _draw_rows(self, idx: NDArray[np.intp]) -> NDArray[np.int64]:
         """The next pool row of each robot in ``idx``, from its generator: the numbers of one
@@ -434,20 +444,24 @@ class BatchCore:
         ``actions`` ``(N, n)`` float64 in [-1, 1], as :func:`~robotino_gym.envs.core.check_action`
         returns them: the public ``step`` of the single and the batch env validates the action
         once, this inner step does not. Robots whose episode has ended must be reset first.
-        Returns ``(obs, reward, terminated, truncated)``.
+        Returns ``(obs, reward, terminated, truncated)``, new arrays the step wrote (rows of its
+        report, which :meth:`status` reads until the next reset).
         """
         if self.ints[:, I_DONE].any():
             raise RuntimeError("step() on a finished episode; reset it first")
+        n = self.n
+        report = np.empty((kernels.REPORT_SIZE, n))
+        flags = np.empty((kernels.FLAG_SIZE, n), dtype=bool)
         arrays = self._kernel_arrays(actions)
-        if self.n >= kernels.PARALLEL_MIN:
+        if n >= kernels.PARALLEL_MIN:
             step_batch: Callable[..., None] = kernels.step_batch  # a compiled dispatcher
-            step_batch(*arrays, self._out)
+            step_batch(*arrays, report, flags)
         else:
             step_robots: Callable[..., None] = kernels.step_robots
-            step_robots(0, self.n, *arrays, self._out)
-        obs = self.frames.reshape(self.n, self.obs_dim).copy()
-        out = self._out
-        return obs, out[0].copy(), out[1] != 0, out[2] != 0
+            step_robots(0, n, *arrays, report, flags)
+        self._last = (report, flags)
+        obs = self.frames.reshape(n, self.obs_dim).copy()
+        return obs, report[F_REWARD], flags[F_TERMINATED], flags[F_TRUNCATED]
 
     def _kernel_arrays(self, actions: NDArray) -> tuple[NDArray, ...]:
         """The arguments of the step kernels, in their order (the arrays are read anew: the
@@ -464,14 +478,14 @@ class BatchCore:
         truncated)`` with the observation ``(obs_dim,)`` and plain Python scalars."""
         if self.ints[0, I_DONE]:
             raise RuntimeError("step() on a finished episode; reset it first")
-        out = self._out
+        report, flags = self._report, self._flags
         step_robots: Callable[..., None] = kernels.step_robots  # a compiled dispatcher
-        step_robots(0, 1, *self._kernel_arrays(action), out)
+        step_robots(0, 1, *self._kernel_arrays(action), report, flags)
         return (
             self.frames[0].reshape(self.obs_dim).copy(),
-            out.item(0),
-            out.item(1) != 0.0,
-            out.item(2) != 0.0,
+            report.item(F_REWARD),
+            flags.item(F_TERMINATED),
+            flags.item(F_TRUNCATED),
         )
 
     # ------------------------------------------------------------------ observation, reports
@@ -493,15 +507,23 @@ class BatchCore:
         )
         return dict(zip(METRIC_UNITS, values, strict=True))
 
-    def status(self) -> dict[str, NDArray[np.float64]]:
-        """Every robot's ``tracking_error`` and ``path_deviation`` [m], ``collision`` and
-        ``success`` (0 or 1) after its last step or reset, each ``(N,)`` (rows of one new
-        array; :data:`kernels.REPORT_FIELDS`)."""
-        rows = self._out[kernels.O_STATUS :].copy()
+    def status(self) -> dict[str, NDArray]:
+        """Every robot's ``tracking_error`` and ``path_deviation`` [m] (float64), ``collision``
+        and ``success`` (bool) after its last step or reset, each ``(N,)``: the rows of the last
+        batch step's report, or, after a reset, new arrays read from the state."""
+        if self._last is not None:
+            report, flags = self._last
+            return {
+                "tracking_error": report[kernels.REPORT_FIELDS["tracking_error"]],
+                "path_deviation": report[kernels.REPORT_FIELDS["path_deviation"]],
+                "collision": flags[kernels.FLAG_FIELDS["collision"]],
+                "success": flags[kernels.FLAG_FIELDS["success"]],
+            }
         return {
-            name: rows[k - kernels.O_STATUS]
-            for name, k in kernels.REPORT_FIELDS.items()
-            if k >= kernels.O_STATUS
+            "tracking_error": self.robot[:, R_TRACKING].copy(),
+            "path_deviation": self.robot[:, R_DEV].copy(),
+            "collision": self.ints[:, I_COLLISION] != 0,
+            "success": ~np.isnan(self.robot[:, R_ARRIVAL]),
         }
 
     def info(self, i: int) -> dict[str, Any]:

@@ -8,8 +8,8 @@ range of robots on the calling thread (the single environment, and batches below
 :data:`PARALLEL_MIN` robots), :func:`step_batch` hands chunks of :data:`CHUNK` robots to it on
 Numba's thread pool (the vector environment and the SB3 adapter from :data:`PARALLEL_MIN` robots
 on); robot ``i``'s numbers depend on robot ``i``'s arrays only, so a robot behaves the same alone
-and in any batch. Each step writes the robot's column of a report (:data:`REPORT_FIELDS`):
-reward, termination and the values the environments' ``infos`` give.
+and in any batch. Each step writes the robot's column of a report (:data:`REPORT_FIELDS` and
+:data:`FLAG_FIELDS`): reward, termination and the values the environments' ``infos`` give.
 
 The step's large helpers are marked ``inline="always"``: Numba inlines them at its IR level, so
 the step compiles as one function instead of calls that each pass about 20 array structs per
@@ -120,14 +120,14 @@ I_STEPS, I_ROW, I_FIXES = INT_FIELDS["steps"], INT_FIELDS["row"], INT_FIELDS["fi
 I_CLEAN, I_COLLISION, I_DONE = INT_FIELDS["clean"], INT_FIELDS["collision"], INT_FIELDS["done"]
 INT_SIZE = len(INT_FIELDS)
 
-#: Rows of the step kernels' report ``(REPORT_SIZE, N)``: a robot's reward, terminated and
-#: truncated (0 or 1) of its last step, and its tracking error, path deviation [m], collision
-#: and arrival (0 or 1) after its last step or reset.
-REPORT_FIELDS = _names(
-    "reward", "terminated", "truncated", "tracking_error", "path_deviation", "collision", "success"
-)
+#: The step kernels' report of each robot's last step, two arrays the caller allocates per step
+#: (the environments return their rows as they are): ``report`` ``(REPORT_SIZE, N)`` float64
+#: with the reward, the tracking error and the path deviation [m], and ``flags``
+#: ``(FLAG_SIZE, N)`` bool with terminated, truncated, collision and arrival.
+REPORT_FIELDS = _names("reward", "tracking_error", "path_deviation")
 REPORT_SIZE = len(REPORT_FIELDS)
-O_STATUS = REPORT_FIELDS["tracking_error"]  # the first row after the step's outcome
+FLAG_FIELDS = _names("terminated", "truncated", "collision", "success")
+FLAG_SIZE = len(FLAG_FIELDS)
 
 #: Integer configuration ``icfg``.
 ICFG = _names(
@@ -797,15 +797,15 @@ def prefetch_tables(i, icfg, cfg, robot, ints, ref, coef, meta, counts) -> None:
 
 # --------------------------------------------------------------------------- the batch
 @njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
-def _report(i, robot, ints, out, reward, terminated, truncated) -> None:
-    """Column ``i`` of the report ``out`` (:data:`REPORT_FIELDS`)."""
-    out[0, i] = reward
-    out[1, i] = terminated
-    out[2, i] = truncated
-    out[3, i] = robot[i, R_TRACKING]
-    out[4, i] = robot[i, R_DEV]
-    out[5, i] = 1.0 if ints[i, I_COLLISION] != 0 else 0.0
-    out[6, i] = 0.0 if math.isnan(robot[i, R_ARRIVAL]) else 1.0
+def _report(i, robot, ints, report, flags, reward, terminated, truncated) -> None:
+    """Column ``i`` of ``report`` and ``flags`` (:data:`REPORT_FIELDS`, :data:`FLAG_FIELDS`)."""
+    report[0, i] = reward
+    report[1, i] = robot[i, R_TRACKING]
+    report[2, i] = robot[i, R_DEV]
+    flags[0, i] = terminated
+    flags[1, i] = truncated
+    flags[2, i] = ints[i, I_COLLISION] != 0
+    flags[3, i] = not math.isnan(robot[i, R_ARRIVAL])
 
 
 #: Batches smaller than this step their robots on the calling thread (:func:`step_robots`):
@@ -820,11 +820,11 @@ CHUNK = 64
 @njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
 def step_robots(
     start, stop, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action,
-    fix_noise, ref, coef, meta, counts, boxes, actions, frames, terms, scratch, out,
+    fix_noise, ref, coef, meta, counts, boxes, actions, frames, terms, scratch, report, flags,
 ):  # fmt: skip
     """Advance robots ``start`` to ``stop - 1`` by one control period (:func:`step_robot`, its
-    body compiled into this loop) on the calling thread; their columns of the report ``out``
-    ``(REPORT_SIZE, N)`` (:data:`REPORT_FIELDS`)."""
+    body compiled into this loop) on the calling thread; their columns of ``report`` and
+    ``flags`` (:func:`_report`)."""
     ahead = icfg[K_PREFETCH]
     for i in range(start, stop):
         if ahead and i + ahead < stop:
@@ -833,13 +833,13 @@ def step_robots(
             i, icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
             ref, coef, meta, counts, boxes, actions, frames, terms, scratch,
         )  # fmt: skip
-        _report(i, robot, ints, out, r, te, tr)
+        _report(i, robot, ints, report, flags, r, te, tr)
 
 
 @njit(cache=True, parallel=True, error_model="numpy", **CONTRACT)
 def step_batch(
     icfg, cfg, weights, plant, state, robot, ints, pending, prev_action, fix_noise,
-    ref, coef, meta, counts, boxes, actions, frames, terms, scratch, out,
+    ref, coef, meta, counts, boxes, actions, frames, terms, scratch, report, flags,
 ):  # fmt: skip
     """:func:`step_robots` of every robot, in chunks of :data:`CHUNK` robots shared out over
     Numba's thread pool (for batches of :data:`PARALLEL_MIN` robots or more)."""
@@ -848,7 +848,7 @@ def step_batch(
         step_robots(
             c * CHUNK, min((c + 1) * CHUNK, n), icfg, cfg, weights, plant, state, robot, ints,
             pending, prev_action, fix_noise, ref, coef, meta, counts, boxes, actions, frames,
-            terms, scratch, out,
+            terms, scratch, report, flags,
         )  # fmt: skip
 
 
@@ -875,14 +875,13 @@ def episode_metrics(idx, dt, state, robot, ints, meta, out) -> None:
 @njit(cache=True, error_model="numpy", **CONTRACT)
 def reset_robots(
     idx, initial, odo_scale, time_limit, icfg, cfg, state, robot, ints, pending, prev_action,
-    ref, coef, meta, counts, frames, terms, out,
+    ref, coef, meta, counts, frames, terms,
 ):  # fmt: skip
     """Start the episodes of robots ``idx`` (their table row and clean flag set, their draws
     made): plant state ``initial[n]`` for robot ``idx[n]``, odometry calibration
     ``odo_scale[n]``, time limit ``time_limit[n]`` [s]; clock, estimate, counters, latency
     buffer, previous action and reward terms cleared; then path, reference and observation
-    frame, copied into every history slot, and the robot's column of the report ``out``
-    (no reward, not ended)."""
+    frame, copied into every history slot."""
     for n in range(idx.shape[0]):
         i = idx[n]
         for k in range(robot.shape[1]):
@@ -912,4 +911,3 @@ def reset_robots(
         for h in range(1, frames.shape[1]):
             for k in range(frames.shape[2]):
                 frames[i, h, k] = frames[i, 0, k]
-        _report(i, robot, ints, out, 0.0, False, False)

@@ -89,6 +89,9 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.render_mode = None
         self._started = False
+        # the masks of the infos every sub-env has: one read-only array, shared by every step
+        self._every = np.ones(num_envs, dtype=bool)
+        self._every.flags.writeable = False
 
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
@@ -174,7 +177,7 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
             mask=done,
             indices=indices,
             obs=obs[indices],
-            success=~np.isnan(self.core.arrival_time),
+            success=self.core.status()["success"],
             metrics=self.core.episode_metrics(done),
         )
         self.core.reset(done)
@@ -188,20 +191,18 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         return SubEnv(self, int(index))
 
     def _infos(self) -> dict[str, Any]:
-        c = self.core
-        every = np.ones(self.num_envs, dtype=bool)
-        status = c.status()
-        values = {
+        status = self.core.status()
+        every = self._every
+        return {
             "tracking_error": status["tracking_error"],
+            "_tracking_error": every,
             "path_deviation": status["path_deviation"],
-            "collision": status["collision"] != 0,
-            "is_success": status["success"] != 0,
+            "_path_deviation": every,
+            "collision": status["collision"],
+            "_collision": every,
+            "is_success": status["success"],
+            "_is_success": every,
         }
-        infos: dict[str, Any] = {}
-        for k, v in values.items():
-            infos[k] = v
-            infos[f"_{k}"] = every
-        return infos
 
 
 class EndedEpisodes(NamedTuple):

@@ -230,6 +230,7 @@ class BatchCore:
         # the plant at rest at the origin: a new episode's state with its start pose put in
         # (the rest of a plant's initial state does not depend on the pose)
         self._rest_state = self.nominal_plant.initial_state(np.zeros(3))
+        self._unit_scale = np.ones((n, 3))  # the odometry calibration of undisturbed episodes
         # the frames of the last history + 1 steps, most recent first
         self.frames = np.zeros((n, self.config.history + 1, self.frame_dim), dtype=np.float32)
         self.terms = np.zeros((n, len(self.term_names)))
@@ -338,8 +339,10 @@ class BatchCore:
                 self._fill_pool()
         ints, rows = self.ints, self.rows
         pool, start_noise = self.task_pool, cfg.start_noise
-        offsets = np.zeros((idx.size, 3)) if start_noise > 0 else None
-        odo_scale = np.ones((idx.size, 3))
+        # start offsets and odometry calibrations, where drawn (else none, and the calibration
+        # shared by every reset)
+        offsets = np.zeros((idx.size if start_noise > 0 else 0, 3))
+        odo_scale = np.ones((idx.size, 3)) if self.draws_disturbances else self._unit_scale
         if self._rows_only:  # a pool row is every draw
             new_rows = self._draw_rows(idx)
         else:
@@ -355,7 +358,7 @@ class BatchCore:
                     ints[i, I_CLEAN] = clean = bool(rng.random() < cfg.clean_fraction)
                 else:
                     clean = bool(ints[i, I_CLEAN])
-                if offsets is not None:
+                if offsets.shape[0]:
                     offsets[n_i] = rng.normal(0.0, start_noise, 3)
                 if self.draws_disturbances and not clean:
                     self._draw_disturbances(i, rng, int(new_rows[n_i]), odo_scale[n_i])
@@ -363,18 +366,12 @@ class BatchCore:
                     self.plant_params[i] = self._nominal_vector
         # every draw has succeeded: the new episodes replace the old ones
         rows[idx] = new_rows
-        starts = self.tables.ref[new_rows, 0, :3]
-        if offsets is not None:
-            starts += offsets
-        duration = self.tables.duration[new_rows]
-        initial = np.repeat(self._rest_state[None], idx.size, axis=0)
-        initial[:, POSE] = starts
         t = self.tables
         kernels.reset_robots(
-            idx, initial, odo_scale,
-            cfg.time_limit_factor * duration + cfg.settle_time, self.icfg, self.cfg, self.state,
-            self.robot, ints, self.pending, self.prev_action, t.ref, t.coef, t.meta, t.counts,
-            self.frames, self.terms,
+            idx, self._rest_state, offsets, odo_scale,
+            cfg.time_limit_factor * t.duration[new_rows] + cfg.settle_time, self.icfg, self.cfg,
+            self.state, self.robot, ints, self.pending, self.prev_action, t.ref, t.coef, t.meta,
+            t.counts, self.frames, self.terms,
         )  # fmt: skip
         self._last = None
 
@@ -447,7 +444,7 @@ class BatchCore:
         Returns ``(obs, reward, terminated, truncated)``, new arrays the step wrote (rows of its
         report, which :meth:`status` reads until the next reset).
         """
-        if self.ints[:, I_DONE].any():
+        if kernels.any_done(self.ints):
             raise RuntimeError("step() on a finished episode; reset it first")
         n = self.n
         report = np.empty((kernels.REPORT_SIZE, n))
@@ -494,8 +491,9 @@ class BatchCore:
         ``mask``: the current frame (layout: env docstring) followed by the ``history`` frames
         before it, most recent first, as stored by the last :meth:`step` or :meth:`reset`;
         observing does not move them on."""
-        frames = self.frames if mask is None else self.frames[np.flatnonzero(mask)]
-        return frames.reshape(-1, self.obs_dim).copy()
+        if mask is None:
+            return self.frames.reshape(-1, self.obs_dim).copy()
+        return self.frames[np.flatnonzero(mask)].reshape(-1, self.obs_dim)  # indexing copies
 
     def episode_metrics(self, mask: NDArray[np.bool_] | None = None) -> dict[str, NDArray]:
         """Metrics of every robot's episode so far (:data:`robotino_gym.metrics.METRIC_UNITS`),

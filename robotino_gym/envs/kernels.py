@@ -873,21 +873,35 @@ def episode_metrics(idx, dt, state, robot, ints, meta, out) -> None:
 
 
 @njit(cache=True, error_model="numpy", **CONTRACT)
+def any_done(ints) -> bool:
+    """Whether a robot's episode has ended (``ints`` column :data:`I_DONE`)."""
+    for i in range(ints.shape[0]):
+        if ints[i, I_DONE]:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy", **CONTRACT)
 def reset_robots(
-    idx, initial, odo_scale, time_limit, icfg, cfg, state, robot, ints, pending, prev_action,
-    ref, coef, meta, counts, frames, terms,
+    idx, rest, offsets, odo_scale, time_limit, icfg, cfg, state, robot, ints, pending,
+    prev_action, ref, coef, meta, counts, frames, terms,
 ):  # fmt: skip
     """Start the episodes of robots ``idx`` (their table row and clean flag set, their draws
-    made): plant state ``initial[n]`` for robot ``idx[n]``, odometry calibration
+    made): for robot ``idx[n]``, the plant state ``rest`` (at rest at the origin) moved to its
+    reference's start pose, plus ``offsets[n]`` if ``offsets`` has rows, odometry calibration
     ``odo_scale[n]``, time limit ``time_limit[n]`` [s]; clock, estimate, counters, latency
     buffer, previous action and reward terms cleared; then path, reference and observation
     frame, copied into every history slot."""
     for n in range(idx.shape[0]):
         i = idx[n]
+        row = ints[i, I_ROW]
         for k in range(robot.shape[1]):
             robot[i, k] = 0.0
         for k in range(state.shape[1]):
-            state[i, k] = initial[n, k]
+            state[i, k] = rest[k]
+        for k in range(3):
+            start = ref[row, 0, k]
+            state[i, S_POSE + k] = start + offsets[n, k] if offsets.shape[0] else start
         for k in range(3):
             robot[i, R_ODO_SCALE + k] = odo_scale[n, k]
             robot[i, R_EST + k] = state[i, S_POSE + k]  # the estimate starts at the true pose
@@ -905,7 +919,6 @@ def reset_robots(
             prev_action[i, k] = 0.0
         for k in range(terms.shape[1]):
             terms[i, k] = 0.0
-        row = ints[i, I_ROW]
         refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, 0.0, 0.0)
         write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, counts, frames)
         for h in range(1, frames.shape[1]):

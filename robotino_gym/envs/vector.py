@@ -132,21 +132,21 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         infos = self._infos()  # of the step's last state, before any reset
         obs, ended = self.autoreset(obs, terminated, truncated)
         if ended is not None:
-            done = ended.mask
+            # one read-only copy of the mask for every key's mask (a key's mask says which
+            # sub-envs its array holds a value for)
+            done = ended.mask.copy()
+            done.flags.writeable = False
             final_obs = np.empty(self.num_envs, dtype=object)
             for j, i in enumerate(ended.indices.tolist()):
                 final_obs[i] = ended.obs[j]
             final_info: dict[str, Any] = {
                 "is_success": ended.success,
-                "_is_success": done.copy(),
-                "episode_metrics": {
-                    **ended.metrics,
-                    **{f"_{k}": done.copy() for k in ended.metrics},
-                },
-                "_episode_metrics": done.copy(),
+                "_is_success": done,
+                "episode_metrics": {**ended.metrics, **{f"_{k}": done for k in ended.metrics}},
+                "_episode_metrics": done,
             }
-            infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
-            infos["final_info"], infos["_final_info"] = final_info, done.copy()
+            infos["final_obs"], infos["_final_obs"] = final_obs, done
+            infos["final_info"], infos["_final_info"] = final_info, done
         return obs, reward, terminated, truncated, infos
 
     def advance(self, actions: NDArray) -> tuple[NDArray[np.float32], NDArray, NDArray, NDArray]:
@@ -170,7 +170,7 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         returns it.
         """
         done = terminated | truncated
-        if not np.any(done):
+        if not done.any():
             return obs, None
         indices = np.flatnonzero(done)
         ended = EndedEpisodes(

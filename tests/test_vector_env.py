@@ -84,6 +84,23 @@ def test_batch_env_bad_actions():
         envs.reset(options={"bogus": 1})
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_one_non_finite_value_anywhere_in_a_large_batch_is_refused(dtype):
+    """The action check runs as one vectorised pass: a single NaN or inf is found as its first,
+    middle and last element."""
+    from robotino_gym.envs.core import check_action
+
+    rng = np.random.default_rng(0)
+    good = rng.uniform(-2.0, 2.0, (301, 3)).astype(dtype)
+    np.testing.assert_array_equal(check_action(good, good.shape), np.clip(good, -1.0, 1.0))
+    for bad in (np.nan, np.inf, -np.inf):
+        for k in (0, 1, 450, good.size - 1):
+            a = good.copy()
+            a.flat[k] = bad
+            with pytest.raises(ValueError, match="finite"):
+                check_action(a, a.shape)
+
+
 def test_task_pool_large_batch():
     envs = gym.make_vec(IDS[0], num_envs=64, vectorization_mode="vector_entry_point", task_pool=8)
     obs, _ = envs.reset(seed=0)

@@ -29,12 +29,19 @@ from numpy.typing import NDArray
 from robotino_gym.envs import core, kernels
 from robotino_gym.envs.config import NONE, EnvConfig, default_reward_weights
 from robotino_gym.envs.kernels import (
+    F_COLLISION,
+    F_SUCCESS,
+    F_TERMINATED,
+    F_TRUNCATED,
     I_CLEAN,
     I_COLLISION,
     I_DONE,
     I_FIXES,
     I_ROW,
     I_STEPS,
+    O_DEVIATION,
+    O_REWARD,
+    O_TRACKING,
     R_ARRIVAL,
     R_DEV,
     R_EST,
@@ -54,10 +61,6 @@ from robotino_gym.model.odometry import LaserLocalisation
 from robotino_gym.model.plants import POSE, make_plant, randomise_plant
 
 KINDS = ("tracking", "path")
-# rows of the step's report and flags
-F_REWARD = kernels.REPORT_FIELDS["reward"]
-F_TERMINATED = kernels.FLAG_FIELDS["terminated"]
-F_TRUNCATED = kernels.FLAG_FIELDS["truncated"]
 #: Largest arc-length step of one Newton iteration of the nearest-point search [m]: the
 #: search follows the robot along its own branch of a self-crossing path.
 PROJECTION_WINDOW = 0.15
@@ -458,7 +461,7 @@ class BatchCore:
             step_robots(0, n, *arrays, report, flags)
         self._last = (report, flags)
         obs = self.frames.reshape(n, self.obs_dim).copy()
-        return obs, report[F_REWARD], flags[F_TERMINATED], flags[F_TRUNCATED]
+        return obs, report[O_REWARD], flags[F_TERMINATED], flags[F_TRUNCATED]
 
     def _kernel_arrays(self, actions: NDArray) -> tuple[NDArray, ...]:
         """The arguments of the step kernels, in their order (the arrays are read anew: the
@@ -480,7 +483,7 @@ class BatchCore:
         step_robots(0, 1, *self._kernel_arrays(action), report, flags)
         return (
             self.frames[0].reshape(self.obs_dim).copy(),
-            report.item(F_REWARD),
+            report.item(O_REWARD),
             flags.item(F_TERMINATED),
             flags.item(F_TRUNCATED),
         )
@@ -512,10 +515,10 @@ class BatchCore:
         if self._last is not None:
             report, flags = self._last
             return {
-                "tracking_error": report[kernels.REPORT_FIELDS["tracking_error"]],
-                "path_deviation": report[kernels.REPORT_FIELDS["path_deviation"]],
-                "collision": flags[kernels.FLAG_FIELDS["collision"]],
-                "success": flags[kernels.FLAG_FIELDS["success"]],
+                "tracking_error": report[O_TRACKING],
+                "path_deviation": report[O_DEVIATION],
+                "collision": flags[F_COLLISION],
+                "success": flags[F_SUCCESS],
             }
         return {
             "tracking_error": self.robot[:, R_TRACKING].copy(),

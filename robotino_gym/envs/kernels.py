@@ -128,6 +128,8 @@ REPORT_FIELDS = _names("reward", "tracking_error", "path_deviation")
 REPORT_SIZE = len(REPORT_FIELDS)
 FLAG_FIELDS = _names("terminated", "truncated", "collision", "success")
 FLAG_SIZE = len(FLAG_FIELDS)
+O_REWARD, O_TRACKING, O_DEVIATION = (REPORT_FIELDS[k] for k in REPORT_FIELDS)
+F_TERMINATED, F_TRUNCATED, F_COLLISION, F_SUCCESS = (FLAG_FIELDS[k] for k in FLAG_FIELDS)
 
 #: Integer configuration ``icfg``.
 ICFG = _names(
@@ -800,13 +802,13 @@ def prefetch_tables(i, icfg, cfg, robot, ints, ref, coef, meta, counts) -> None:
 @njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
 def _report(i, robot, ints, report, flags, reward, terminated, truncated) -> None:
     """Column ``i`` of ``report`` and ``flags`` (:data:`REPORT_FIELDS`, :data:`FLAG_FIELDS`)."""
-    report[0, i] = reward
-    report[1, i] = robot[i, R_TRACKING]
-    report[2, i] = robot[i, R_DEV]
-    flags[0, i] = terminated
-    flags[1, i] = truncated
-    flags[2, i] = ints[i, I_COLLISION] != 0
-    flags[3, i] = not math.isnan(robot[i, R_ARRIVAL])
+    report[O_REWARD, i] = reward
+    report[O_TRACKING, i] = robot[i, R_TRACKING]
+    report[O_DEVIATION, i] = robot[i, R_DEV]
+    flags[F_TERMINATED, i] = terminated
+    flags[F_TRUNCATED, i] = truncated
+    flags[F_COLLISION, i] = ints[i, I_COLLISION] != 0
+    flags[F_SUCCESS, i] = not math.isnan(robot[i, R_ARRIVAL])
 
 
 #: Batches smaller than this step their robots on the calling thread (:func:`step_robots`):

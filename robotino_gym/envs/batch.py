@@ -242,7 +242,8 @@ class BatchCore:
         # rows it returns as they are)
         self._report = np.zeros((kernels.REPORT_SIZE, 1))
         self._flags = np.zeros((kernels.FLAG_SIZE, 1), dtype=bool)
-        # the last step's report (views of it are its infos), until a reset
+        # the report of the last step (its rows are the step's infos), or of the state after a
+        # reset, once status() has read it; None until then
         self._last: tuple[NDArray[np.float64], NDArray[np.bool_]] | None = None
 
     # views of the state arrays (writes go through)
@@ -510,21 +511,20 @@ class BatchCore:
 
     def status(self) -> dict[str, NDArray]:
         """Every robot's ``tracking_error`` and ``path_deviation`` [m] (float64), ``collision``
-        and ``success`` (bool) after its last step or reset, each ``(N,)``: the rows of the last
-        batch step's report, or, after a reset, new arrays read from the state."""
-        if self._last is not None:
-            report, flags = self._last
-            return {
-                "tracking_error": report[O_TRACKING],
-                "path_deviation": report[O_DEVIATION],
-                "collision": flags[F_COLLISION],
-                "success": flags[F_SUCCESS],
-            }
+        and ``success`` (bool) after its last step or reset, each ``(N,)``: rows of the last
+        batch step's report or, after a reset, of a new report read from the state
+        (:func:`kernels.report_robots`)."""
+        if self._last is None:
+            report = np.empty((kernels.REPORT_SIZE, self.n))
+            flags = np.empty((kernels.FLAG_SIZE, self.n), dtype=bool)
+            kernels.report_robots(self.robot, self.ints, report, flags)
+            self._last = (report, flags)
+        report, flags = self._last
         return {
-            "tracking_error": self.robot[:, R_TRACKING].copy(),
-            "path_deviation": self.robot[:, R_DEV].copy(),
-            "collision": self.ints[:, I_COLLISION] != 0,
-            "success": ~np.isnan(self.robot[:, R_ARRIVAL]),
+            "tracking_error": report[O_TRACKING],
+            "path_deviation": report[O_DEVIATION],
+            "collision": flags[F_COLLISION],
+            "success": flags[F_SUCCESS],
         }
 
     def info(self, i: int) -> dict[str, Any]:

@@ -811,6 +811,14 @@ def _report(i, robot, ints, report, flags, reward, terminated, truncated) -> Non
     flags[F_SUCCESS, i] = not math.isnan(robot[i, R_ARRIVAL])
 
 
+@njit(cache=True, error_model="numpy", **CONTRACT)
+def report_robots(robot, ints, report, flags) -> None:
+    """Every robot's column of ``report`` and ``flags`` (:func:`_report`) read from its state, as
+    a reset leaves it: no reward, not ended."""
+    for i in range(robot.shape[0]):
+        _report(i, robot, ints, report, flags, 0.0, False, False)
+
+
 #: Batches smaller than this step their robots on the calling thread (:func:`step_robots`):
 #: waking the thread pool costs more than it saves there (and far more when another process
 #: holds a core).

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from robotino_gym.envs import kernels
 from robotino_gym.envs.tables import EpisodeTables
 from robotino_gym.envs.tasks import TaskSource
 
@@ -97,3 +98,29 @@ def test_projection_against_the_spline(tables):
         d_oracle = np.linalg.norm(path.position(s_oracle) - points, axis=-1)
         assert np.abs(s - s_oracle).max() < 10 * PATH_BOUND, episode.name
         assert np.abs(d - d_oracle).max() < PATH_BOUND, episode.name
+
+
+def test_collision_test_against_the_field_clearance(tables):
+    """The step's collision test (``EpisodeTables.collides``, which skips the rectangles out of
+    reach) equals the least clearance below the radius, exactly: against the compiled
+    clearance of all rectangles and walls, and against ``LLSFField.clearance`` off the ties.
+    Points are drawn over the field and, densely, around each rectangle and along the walls."""
+    rng = np.random.default_rng(3)
+    radius = 0.185
+    source, _ = next(_episodes())
+    field = source.field
+    boxes = field.boxes
+    around = [
+        c + rng.uniform(-1, 1, (400, 2)) * (h.max() + radius + 0.05)
+        for c, h in zip(boxes.centers, boxes.half, strict=True)
+    ]
+    points = np.concatenate([rng.uniform(-0.1, field.side + 0.1, (8000, 2)), *around])
+    for _, table in tables[:3]:
+        rows = np.zeros(len(points), dtype=np.int64)
+        hit = table.collides(rows, points, np.full(len(points), np.inf), radius)
+        least = np.array([kernels.clearance(table.boxes, 0, field.side, x, y) for x, y in points])
+        np.testing.assert_array_equal(hit, least < radius)
+        oracle = field.clearance(points)[0]
+        clear = np.abs(oracle - radius) > 1e-9
+        np.testing.assert_array_equal(hit[clear], oracle[clear] < radius)
+        assert 0.05 < hit.mean() < 0.95

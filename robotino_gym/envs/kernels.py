@@ -396,6 +396,35 @@ def clearance(boxes, row: int, side: float, px: float, py: float) -> float:
     return d
 
 
+#: Margin [m] by which a rectangle's bounding circle must clear the robot for :func:`collides`
+#: to skip it: far above the rounding of distances on the field (about 1e-15 m).
+SKIP_MARGIN = 1e-6
+
+
+@njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
+def collides(boxes, row: int, side: float, px: float, py: float, radius: float) -> bool:
+    """Whether a disc of ``radius`` at ``(px, py)`` overlaps a rectangle of table row ``row`` or
+    a wall: ``clearance(boxes, row, side, px, py) < radius`` exactly, without the distances of
+    rectangles that are out of reach. A rectangle's distance is at least the distance to its
+    centre less ``hx + hy`` (which bounds its circumradius), so a rectangle whose centre is
+    farther than ``radius + hx + hy`` plus :data:`SKIP_MARGIN` cannot be the one nearer than
+    ``radius``, and its :func:`~robotino_gym.field.geometry.box_distance` is not computed."""
+    if min(min(py, side - px), min(side - py, px)) < radius:
+        return True
+    for b in range(boxes.shape[1]):
+        dx, dy = px - boxes[row, b, B_CX], py - boxes[row, b, B_CY]
+        reach = radius + SKIP_MARGIN + boxes[row, b, B_HX] + boxes[row, b, B_HY]
+        if dx * dx + dy * dy > reach * reach:
+            continue
+        distance = box_distance(
+            px, py, boxes[row, b, B_CX], boxes[row, b, B_CY], boxes[row, b, B_HX],
+            boxes[row, b, B_HY], boxes[row, b, B_COS], boxes[row, b, B_SIN],
+        )  # fmt: skip
+        if distance < radius:
+            return True
+    return False
+
+
 # --------------------------------------------------------------------------- reward terms
 @njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
 def mean_square_change(a, prev, i: int, n: int) -> float:
@@ -665,7 +694,7 @@ def step_robot(
     radius = cfg[C_RADIUS]
     collision = False
     if deviation > meta[row, M_CLEARANCE] - radius:
-        collision = clearance(boxes, row, meta[row, M_SIDE], x, y) < radius
+        collision = collides(boxes, row, meta[row, M_SIDE], x, y, radius)
     deviated = deviation > cfg[C_MAX_DEV]
     if icfg[K_KIND] == TRACKING:
         ended = robot[i, R_TAU] >= duration - 1e-12

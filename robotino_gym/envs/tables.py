@@ -250,8 +250,8 @@ def _collide_rows(boxes, meta, rows, points, deviation, radius, out):
     for i in range(rows.shape[0]):
         r = rows[i]
         if deviation[i] > meta[r, kernels.M_CLEARANCE] - radius:
-            d = kernels.clearance(boxes, r, meta[r, kernels.M_SIDE], points[i, 0], points[i, 1])
-            out[i] = d < radius
+            side = meta[r, kernels.M_SIDE]
+            out[i] = kernels.collides(boxes, r, side, points[i, 0], points[i, 1], radius)
 
 
 def _power_form(path: NDArray, h: float, intervals: int) -> NDArray:

@@ -138,6 +138,23 @@ def test_every_bounded_step_term_lies_in_the_unit_interval(
     assert 0.0 <= step <= core.bounded_step_max(BOUNDED_REWARD_WEIGHTS) * (1 + 1e-12)
 
 
+def test_the_bounded_kernels_against_their_exponentials():
+    """The precision and heading terms are the means of their two exponential kernels; the
+    narrow kernel is computed as a power of the wide one, a few ulps from its own exponential,
+    and far into the tails both reach zero together."""
+    e = np.concatenate([np.linspace(0.0, 0.3, 301), [0.5, 1.0, 1.4, 1.6, 5.0, 50.0]])
+    phi = np.concatenate([np.linspace(-np.pi, np.pi, 301), np.zeros(6)])
+    terms = core.bounded_reward_terms(e, phi, 0.0, False, np.zeros(3), np.zeros(3), 0.0, 0.25,
+                                      False)  # fmt: skip
+    want = {
+        "precision": np.mean([np.exp(-e / w) for w in core.TRACKING_KERNELS], axis=0),
+        "heading": np.mean([np.exp(-np.abs(phi) / w) for w in core.HEADING_KERNELS], axis=0),
+    }
+    for name, value in want.items():
+        np.testing.assert_allclose(terms[name], value, rtol=1e-14, atol=1e-300, err_msg=name)
+    assert terms["precision"][-1] == 0.0
+
+
 def test_the_bounded_terms_at_their_ends():
     perfect = core.bounded_reward_terms(0.0, 0.0, 0.0, True, np.zeros(3), np.zeros(3), 0.0, 0.25,
                                         True, 40.0, 1.7)  # fmt: skip

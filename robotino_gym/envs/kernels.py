@@ -259,6 +259,20 @@ HEADING_SCALE = 0.05
 TRACKING_KERNELS = (0.01, 0.002)
 HEADING_KERNELS = (0.2, 0.02)
 REST_KERNEL = 0.01
+
+
+def _ratio(widths: tuple[float, float]) -> int:
+    """The whole ratio of a pair of kernel widths, wide over narrow (so that the narrow
+    kernel's value is a power of the wide one's)."""
+    ratio = round(widths[0] / widths[1])
+    if ratio < 1 or abs(widths[0] / widths[1] - ratio) > 1e-12 * ratio:
+        raise ValueError(f"kernel widths {widths} must be in a whole ratio")
+    return ratio
+
+
+#: ``exp(-x / narrow) = exp(-x / wide) ** ratio``: the bounded reward's kernel pairs cost one
+#: exponential each (the power differs from a second exponential by a few ulps).
+TRACKING_RATIO, HEADING_RATIO = _ratio(TRACKING_KERNELS), _ratio(HEADING_KERNELS)
 #: Reward terms by scheme, in order: the columns of the ``terms`` array.
 COST_TERMS = ("tracking", "heading", "action_rate", "progress", "time", "success", "failure",
               "forfeit")  # fmt: skip
@@ -451,6 +465,19 @@ def cost_terms(e, e_phi, change, progress, time_fraction, success, failed, forfe
     out[i, 7] = -forfeit if failed else 0.0
 
 
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
+def power(x: float, n: int) -> float:
+    """``x ** n`` for a whole ``n >= 1`` by repeated squaring (``n`` a compile-time constant
+    in the step: the loop unrolls to a few multiplications)."""
+    result, base = 1.0, x
+    while n:
+        if n & 1:
+            result = result * base
+        base = base * base
+        n >>= 1
+    return result
+
+
 @njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
 def bounded_terms(e, e_phi, speed, ended, change, progress, max_deviation, success, bonus, out, i):
     """``out[i]`` ``(7,)``: the bounded reward's unweighted terms (:data:`BOUNDED_TERMS`;
@@ -458,10 +485,10 @@ def bounded_terms(e, e_phi, speed, ended, change, progress, max_deviation, succe
     success."""
     e_phi = abs(e_phi)
     out[i, 0] = min(max(1.0 - e / max_deviation, 0.0), 1.0)
-    out[i, 1] = (math.exp(-e / TRACKING_KERNELS[0]) + math.exp(-e / TRACKING_KERNELS[1])) / 2.0
-    out[i, 2] = (
-        math.exp(-e_phi / HEADING_KERNELS[0]) + math.exp(-e_phi / HEADING_KERNELS[1])
-    ) / 2.0
+    wide = math.exp(-e / TRACKING_KERNELS[0])
+    out[i, 1] = (wide + power(wide, TRACKING_RATIO)) / 2.0
+    wide = math.exp(-e_phi / HEADING_KERNELS[0])
+    out[i, 2] = (wide + power(wide, HEADING_RATIO)) / 2.0
     out[i, 3] = math.exp(-speed / REST_KERNEL) if ended else 1.0
     out[i, 4] = 1.0 - change / 4.0
     out[i, 5] = progress

@@ -58,7 +58,7 @@ from robotino_gym.control.cascade import cascade_command
 from robotino_gym.field.geometry import box_distance
 from robotino_gym.metrics import N_SUMS, accumulate, summarise
 from robotino_gym.model import plants
-from robotino_gym.model.kernels import body_twist, plant_step, wrap
+from robotino_gym.model.kernels import body_twist, plant_step_from, wrap
 from robotino_gym.model.odometry import dead_reckoning_step
 
 
@@ -68,7 +68,8 @@ def _names(*names: str) -> dict[str, int]:
 
 #: Columns of the per-robot float state ``robot`` ``(N, len(ROBOT_FIELDS))``: reference clock
 #: ``tau`` [s], arc lengths of the true and the estimated pose, path deviation and tracking
-#: error (of the true pose) [m], pose estimate,
+#: error (of the true pose) [m], pose estimate, cosine and sine of the heading the last
+#: observation frame was taken in (the estimate's with odometry, else the true heading's),
 #: encoder angles at the last reading, odometry calibration, measured twist, reference pose and
 #: velocity, progress, arrival time (NaN before), time limit, and the metrics' running sums
 #: (:data:`robotino_gym.metrics.SUMS`).
@@ -81,6 +82,8 @@ ROBOT_FIELDS = _names(
     "est_x",
     "est_y",
     "est_phi",
+    "frame_cos",
+    "frame_sin",
     "wheel_1",
     "wheel_2",
     "wheel_3",
@@ -105,6 +108,7 @@ ROBOT_FIELDS = _names(
 R_TAU, R_S_TRUE, R_S_EST = ROBOT_FIELDS["tau"], ROBOT_FIELDS["s_true"], ROBOT_FIELDS["s_est"]
 R_DEV, R_TRACKING = ROBOT_FIELDS["deviation"], ROBOT_FIELDS["tracking_error"]
 R_EST, R_WHEEL = ROBOT_FIELDS["est_x"], ROBOT_FIELDS["wheel_1"]
+R_FRAME_COS, R_FRAME_SIN = ROBOT_FIELDS["frame_cos"], ROBOT_FIELDS["frame_sin"]
 R_ODO_SCALE, R_TWIST = ROBOT_FIELDS["odo_scale_1"], ROBOT_FIELDS["twist_u"]
 R_REF, R_VEL, R_PROGRESS = ROBOT_FIELDS["ref_x"], ROBOT_FIELDS["ref_vx"], ROBOT_FIELDS["progress"]
 R_ARRIVAL, R_TIME_LIMIT = ROBOT_FIELDS["arrival_time"], ROBOT_FIELDS["time_limit"]
@@ -526,6 +530,7 @@ def write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, c
     else:
         ex, ey, ephi = state[i, S_POSE], state[i, S_POSE + 1], state[i, S_POSE + 2]
     c, sn = math.cos(ephi), math.sin(ephi)
+    robot[i, R_FRAME_COS], robot[i, R_FRAME_SIN] = c, sn  # the next plant step's, see step_robot
     inv_pos = 1.0 / cfg[C_MAX_DEV]
     inv_v = 1.0 / cfg[C_MAX_SPEED]
     inv_w = 1.0 / cfg[C_MAX_YAW]
@@ -701,7 +706,13 @@ def step_robot(
         pending[i, latency - 1, 2] = cw
         if not clean:
             cu, cv, cw = au, av, aw
-    plant_step(icfg[K_PLANT], plant, state, cu, cv, cw, icfg[K_ACTION] == VOLTAGE, dt, scratch, i)
+    if icfg[K_ODOMETRY]:
+        phi = state[i, S_POSE + 2]
+        hc, hs = math.cos(phi), math.sin(phi)
+    else:  # the last frame was taken in the true heading: its cosine and sine are at hand
+        hc, hs = robot[i, R_FRAME_COS], robot[i, R_FRAME_SIN]
+    voltage = icfg[K_ACTION] == VOLTAGE
+    plant_step_from(icfg[K_PLANT], plant, state, cu, cv, cw, voltage, dt, scratch, i, hc, hs)
     for k in range(size):
         state[i, k] = scratch[i, k]
     ints[i, I_STEPS] += 1

@@ -68,11 +68,16 @@ def turn(x: float):
 def arc(x: float, y: float, phi: float, u: float, v: float, w: float, dt: float):
     """The pose ``(x, y, phi)`` after the constant body twist ``(u, v, w)`` for ``dt``: exact
     (circular arc, :func:`robotino_gym.model.kinematics.integrate_pose`)."""
+    return arc_from(x, y, phi, math.cos(phi), math.sin(phi), u, v, w, dt)
+
+
+@njit(cache=True, **CONTRACT)
+def arc_from(x, y, phi, hc, hs, u, v, w, dt):
+    """:func:`arc` from a heading ``phi`` whose cosine ``hc`` and sine ``hs`` are known."""
     dphi = w * dt
     half = 0.5 * dphi
     ts, tc, ratio = turn(half)
     chord = dt * ratio  # the chord over the speed
-    hc, hs = math.cos(phi), math.sin(phi)
     c = (hc * tc - hs * ts) * chord  # cos(phi + half) times it
     s = (hs * tc + hc * ts) * chord
     return x + c * u - s * v, y + s * u + c * v, phi + dphi
@@ -270,19 +275,30 @@ def plant_step(code, p, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
     Rows are indexed rather than passed as views, so robots stepped in parallel share no
     reference counts.
     """
-    k = i if p.shape[0] > 1 else 0  # the robot's row of p
-    if code == KINEMATIC:
-        _kinematic_step(p, k, state, cu, cv, cw, dt, out, i)
-    elif code == FIRST_ORDER:
-        _first_order_step(p, k, state, cu, cv, cw, dt, out, i)
-    else:
-        _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i)
+    phi = state[i, 2]
+    plant_step_from(code, p, state, cu, cv, cw, voltage_input, dt, out, i, math.cos(phi),
+                    math.sin(phi))  # fmt: skip
 
 
 @njit(cache=True, inline="always", **CONTRACT)
-def _kinematic_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
+def plant_step_from(code, p, state, cu, cv, cw, voltage_input, dt, out, i, hc, hs) -> None:
+    """:func:`plant_step` of a robot whose heading's cosine ``hc`` and sine ``hs`` (of
+    ``state[i, 2]``, exactly as ``math.cos`` and ``math.sin`` give them) the caller holds."""
+    k = i if p.shape[0] > 1 else 0  # the robot's row of p
+    if code == KINEMATIC:
+        _kinematic_step(p, k, state, cu, cv, cw, dt, out, i, hc, hs)
+    elif code == FIRST_ORDER:
+        _first_order_step(p, k, state, cu, cv, cw, dt, out, i, hc, hs)
+    else:
+        _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i, hc, hs)
+
+
+@njit(cache=True, inline="always", **CONTRACT)
+def _kinematic_step(p, k, state, cu, cv, cw, dt, out, i, hc, hs) -> None:
     u, v, w = cu, cv, cw
-    out[i, 0], out[i, 1], out[i, 2] = arc(state[i, 0], state[i, 1], state[i, 2], u, v, w, dt)
+    out[i, 0], out[i, 1], out[i, 2] = arc_from(
+        state[i, 0], state[i, 1], state[i, 2], hc, hs, u, v, w, dt
+    )
     out[i, 3], out[i, 4], out[i, 5] = u, v, w
     q1, q2, q3 = wheel_speeds(u, v, w, p[k, WHEEL_DISTANCE])
     to_motor = p[k, TO_MOTOR]
@@ -298,7 +314,7 @@ _W0, _W1, _W2, _W3 = (float(x) for x in _WEIGHTS)
 
 
 @njit(cache=True, inline="always", **CONTRACT)
-def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
+def _first_order_step(p, k, state, cu, cv, cw, dt, out, i, hc, hs) -> None:
     # twist: exact zero-order hold; heading and encoders: closed form (see FirstOrderPlant)
     t_u, t_v, t_w = p[k, _T], p[k, _T + 1], p[k, _T + 2]
     k_u, k_v, k_w = p[k, _K], p[k, _K + 1], p[k, _K + 2]
@@ -327,7 +343,6 @@ def _first_order_step(p, k, state, cu, cv, cw, dt, out, i) -> None:
             s, c, _ = turn(target_w * t + delta_w * t_w * (1.0 - p[k, nd + 2]))
             bx += weight * (c * u - s * v)
             by += weight * (s * u + c * v)
-        hc, hs = math.cos(phi), math.sin(phi)
         sx, sy = hc * bx - hs * by, hs * bx + hc * by
     else:
         n_panels = max(1, math.ceil(dt / p[k, PANEL]))
@@ -535,7 +550,7 @@ def _pid(e, integral, derivative, previous, kp, c_i, a_d, b_d, limit):
 # compiled on its own without reference counting (it allocates nothing), so that the
 # environments' step kernels, which are compiled without, need not inline it
 @njit(cache=True, **UNCOUNTED, **CONTRACT)
-def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
+def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i, hc, hs) -> None:
     n = max(1, math.floor(dt * p[k, INNER_RATE] + 0.5))  # round half up
     h = dt / n
     ll = p[k, WHEEL_DISTANCE]
@@ -578,7 +593,7 @@ def _motor_step(p, k, state, cu, cv, cw, voltage_input, dt, out, i) -> None:
     )
     th1, th2, th3 = state[i, 6], state[i, 7], state[i, 8]
     q1, q2, q3 = state[i, 9], state[i, 10], state[i, 11]
-    hc, hs = math.cos(phi), math.sin(phi)  # e^{i phi}, advanced by phasors
+    # e^{i phi} in (hc, hs), advanced by phasors
     volt1 = volt2 = volt3 = 0.0
     m1, m2, m3 = q1, q2, q3
     sum_u = sum_v = sum_w = turned = 0.0

@@ -264,6 +264,42 @@ def test_pool_rows_drawn_in_blocks_are_the_one_by_one_draws():
     assert not noisy.unwrapped.core._rows_only
 
 
+def test_compiled_restart_equals_metrics_then_reset():
+    """Where every reset draw is a pool row, the autoreset is one compiled call
+    (``kernels.restart_robots``); its observations, rewards, final observations and episode
+    metrics equal those of the general path (metrics, then ``reset``), bit for bit. Half the
+    robots stand still, so their episodes run into the time limit."""
+
+    def rollout(compiled):
+        envs = gym.make_vec(
+            IDS[0], num_envs=40, task_pool=5, vectorization_mode="vector_entry_point"
+        )
+        assert envs.unwrapped.core._rows_only
+        envs.unwrapped.core._rows_only = compiled  # False: the general path
+        envs.reset(seed=7)
+        rng = np.random.default_rng(2)
+        out = []
+        for _ in range(900):
+            actions = rng.uniform(-1, 1, (40, 3)) * (np.arange(40) % 2)[:, None]
+            obs, reward, terminated, truncated, infos = envs.step(actions)
+            final = infos.get("final_info", {}).get("episode_metrics", {})
+            last = [o for o in infos.get("final_obs", []) if o is not None]
+            out.append(
+                (obs, reward, terminated, truncated, final, last, envs.unwrapped.core.rows.copy())
+            )
+        return out
+
+    ends = 0
+    for a, b in zip(rollout(True), rollout(False), strict=True):
+        for x, y in zip(a[:4] + a[5:], b[:4] + b[5:], strict=True):
+            np.testing.assert_array_equal(x, y)
+        assert a[4].keys() == b[4].keys()
+        for key in a[4]:
+            np.testing.assert_array_equal(a[4][key], b[4][key], err_msg=key)
+        ends += bool(a[4])
+    assert ends > 10
+
+
 def test_infos_report_each_robots_state_after_step_and_reset():
     """``infos`` come from the kernels' report: the robots' own values after a step and after
     the autoreset's resets alike."""

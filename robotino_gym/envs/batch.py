@@ -234,6 +234,7 @@ class BatchCore:
         # (the rest of a plant's initial state does not depend on the pose)
         self._rest_state = self.nominal_plant.initial_state(np.zeros(3))
         self._unit_scale = np.ones((n, 3))  # the odometry calibration of undisturbed episodes
+        self._no_offsets = np.zeros((0, 3))  # and their start offsets (none)
         # the frames of the last history + 1 steps, most recent first
         self.frames = np.zeros((n, self.config.history + 1, self.frame_dim), dtype=np.float32)
         self.terms = np.zeros((n, len(self.term_names)))
@@ -332,7 +333,10 @@ class BatchCore:
     # ------------------------------------------------------------------ reset
     def reset(self, mask: NDArray[np.bool_], track: Any = None) -> None:
         """Start new episodes for the robots where ``mask`` is true."""
-        idx = np.flatnonzero(mask)
+        self._reset(np.flatnonzero(mask), track)
+
+    def _reset(self, idx: NDArray[np.intp], track: Any = None) -> None:
+        """:meth:`reset` of the robots ``idx`` (ascending)."""
         if idx.size == 0:
             return
         cfg = self.config
@@ -372,25 +376,56 @@ class BatchCore:
         rows[idx] = new_rows
         t = self.tables
         kernels.reset_robots(
-            idx, self._rest_state, offsets, odo_scale,
-            cfg.time_limit_factor * t.duration[new_rows] + cfg.settle_time, self.icfg, self.cfg,
-            self.state, self.robot, ints, self.pending, self.prev_action, t.ref, t.coef, t.meta,
-            t.counts, self.frames, self.terms,
+            idx, self._rest_state, offsets, odo_scale, self._time_limits(new_rows), self.icfg,
+            self.cfg, self.state, self.robot, ints, self.pending, self.prev_action, t.ref, t.coef,
+            t.meta, t.counts, self.frames, self.terms,
         )  # fmt: skip
         self._last = None
+
+    def _time_limits(self, rows: NDArray[np.int64]) -> NDArray[np.float64]:
+        """The time limit [s] of an episode on each table row of ``rows``."""
+        cfg = self.config
+        return cfg.time_limit_factor * self.tables.duration[rows] + cfg.settle_time
+
+    def restart(self, indices: NDArray[np.intp], obs: NDArray[np.float32]) -> dict[str, NDArray]:
+        """The autoreset of robots ``indices`` (ascending), whose episodes have ended: their
+        episodes' metrics (as :meth:`episode_metrics` with their mask), then new episodes
+        (:meth:`reset`), their first observations written into their rows of ``obs``
+        ``(N, obs_dim)``. Where every reset draw is a pool row this is one compiled call
+        (:func:`kernels.restart_robots`), with the same numbers."""
+        if not (self._rows_only and self._pool_filled):
+            metrics = self._metrics(indices)
+            self._reset(indices)
+            obs[indices] = self.frames[indices].reshape(-1, self.obs_dim)
+            return metrics
+        self._refill_rows(indices)
+        values = np.zeros((len(METRIC_UNITS), self.n))
+        t = self.tables
+        kernels.restart_robots(
+            indices, self._row_draws, self._rows_used, self._pool_limits, self._rest_state,
+            self._no_offsets, self._unit_scale, self.icfg, self.cfg, self.state, self.robot,
+            self.ints, self.pending, self.prev_action, t.ref, t.coef, t.meta, t.counts,
+            self.frames, self.terms, values, obs,
+        )  # fmt: skip
+        self._last = None
+        return dict(zip(METRIC_UNITS, values, strict=True))
 
     def _draw_rows(self, idx: NDArray[np.intp]) -> NDArray[np.int64]:
         """The next pool row of each robot in ``idx``, from its generator: the numbers of one
         ``rng.integers(task_pool)`` per reset, drawn :data:`ROW_DRAWS` at a time (NumPy's
         bounded integers give the same sequence in blocks as one by one)."""
+        self._refill_rows(idx)
+        rows = np.empty(idx.size, dtype=np.int64)
+        kernels.take_rows(idx, self._row_draws, self._rows_used, rows)
+        return rows
+
+    def _refill_rows(self, idx: NDArray[np.intp]) -> None:
+        """Draw a new block of pool rows for the robots in ``idx`` that have used theirs."""
         draws, used = self._row_draws, self._rows_used
         block = draws.shape[1]
         for i in idx[used[idx] == block].tolist():
             draws[i] = self.rngs[i].integers(self.task_pool, size=block)
             used[i] = 0
-        k = used[idx]
-        used[idx] = k + 1
-        return draws[idx, k]
 
     def _draw_disturbances(
         self, i: int, rng: np.random.Generator, row: int, odo_scale: NDArray[np.float64]
@@ -435,6 +470,7 @@ class BatchCore:
                 layout, age = self.tasks.new_layout(rng), 0
             age += 1
             self.tables.write(j, self.tasks.sample(rng, field=layout))
+        self._pool_limits = self._time_limits(np.arange(self.task_pool))
         self._pool_filled = True
 
     # ------------------------------------------------------------------ step
@@ -490,19 +526,19 @@ class BatchCore:
         )
 
     # ------------------------------------------------------------------ observation, reports
-    def observe(self, mask: NDArray[np.bool_] | None = None) -> NDArray[np.float32]:
-        """The observation ``(N, obs_dim)`` of every robot, or ``(M, obs_dim)`` of those in
-        ``mask``: the current frame (layout: env docstring) followed by the ``history`` frames
-        before it, most recent first, as stored by the last :meth:`step` or :meth:`reset`;
-        observing does not move them on."""
-        if mask is None:
-            return self.frames.reshape(-1, self.obs_dim).copy()
-        return self.frames[np.flatnonzero(mask)].reshape(-1, self.obs_dim)  # indexing copies
+    def observe(self) -> NDArray[np.float32]:
+        """The observation ``(N, obs_dim)`` of every robot: the current frame (layout: env
+        docstring) followed by the ``history`` frames before it, most recent first, as stored
+        by the last :meth:`step` or :meth:`reset`; observing does not move them on."""
+        return self.frames.reshape(-1, self.obs_dim).copy()
 
     def episode_metrics(self, mask: NDArray[np.bool_] | None = None) -> dict[str, NDArray]:
         """Metrics of every robot's episode so far (:data:`robotino_gym.metrics.METRIC_UNITS`),
         each ``(N,)``; with ``mask`` only those robots' are computed (the others are 0)."""
-        idx = np.arange(self.n) if mask is None else np.flatnonzero(mask)
+        return self._metrics(np.arange(self.n) if mask is None else np.flatnonzero(mask))
+
+    def _metrics(self, idx: NDArray[np.intp]) -> dict[str, NDArray]:
+        """:meth:`episode_metrics` of the robots ``idx``."""
         values = np.zeros((len(METRIC_UNITS), self.n))
         kernels.episode_metrics(
             idx, self.config.dt, self.state, self.robot, self.ints, self.tables.meta, values

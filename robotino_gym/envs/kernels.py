@@ -930,24 +930,29 @@ def step_batch(
         )  # fmt: skip
 
 
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
+def episode_metric(i, dt, state, robot, ints, meta, out) -> None:
+    """Column ``i`` of ``out`` ``(len(METRIC_UNITS), N)``: the metrics of robot ``i``'s episode
+    so far (:func:`robotino_gym.metrics.summarise`), its transport time the arrival time or,
+    before an arrival, the time so far."""
+    row = ints[i, I_ROW]
+    arrival = robot[i, R_ARRIVAL]
+    success = not math.isnan(arrival)
+    transport_time = arrival if success else ints[i, I_STEPS] * dt
+    goal_error = math.hypot(
+        state[i, S_POSE] - meta[row, M_GOAL_X], state[i, S_POSE + 1] - meta[row, M_GOAL_Y]
+    )
+    summarise(
+        out, i, ints[i, I_STEPS], robot, i, R_SUMS, goal_error, transport_time,
+        meta[row, M_DURATION], success, ints[i, I_COLLISION] != 0,
+    )  # fmt: skip
+
+
 @njit(cache=True, error_model="numpy", **CONTRACT)
 def episode_metrics(idx, dt, state, robot, ints, meta, out) -> None:
-    """Column ``idx[n]`` of ``out`` ``(len(METRIC_UNITS), N)``: the metrics of robot
-    ``idx[n]``'s episode so far (:func:`robotino_gym.metrics.summarise`), its transport time
-    the arrival time or, before an arrival, the time so far."""
+    """:func:`episode_metric` of robots ``idx``."""
     for n in range(idx.shape[0]):
-        i = idx[n]
-        row = ints[i, I_ROW]
-        arrival = robot[i, R_ARRIVAL]
-        success = not math.isnan(arrival)
-        transport_time = arrival if success else ints[i, I_STEPS] * dt
-        goal_error = math.hypot(
-            state[i, S_POSE] - meta[row, M_GOAL_X], state[i, S_POSE + 1] - meta[row, M_GOAL_Y]
-        )
-        summarise(
-            out, i, ints[i, I_STEPS], robot, i, R_SUMS, goal_error, transport_time,
-            meta[row, M_DURATION], success, ints[i, I_COLLISION] != 0,
-        )  # fmt: skip
+        episode_metric(idx[n], dt, state, robot, ints, meta, out)
 
 
 @njit(cache=True, error_model="numpy", **CONTRACT)
@@ -959,46 +964,100 @@ def any_done(ints) -> bool:
     return False
 
 
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
+def start_episode(
+    i, n, rest, offsets, odo_scale, time_limit, icfg, cfg, state, robot, ints, pending,
+    prev_action, ref, coef, meta, counts, frames, terms,
+):  # fmt: skip
+    """Start robot ``i``'s episode on its table row (set, as its clean flag, and its draws
+    made): the plant state ``rest`` (at rest at the origin) moved to its reference's start
+    pose, plus ``offsets[n]`` if ``offsets`` has rows, odometry calibration ``odo_scale[n]``,
+    time limit ``time_limit`` [s]; clock, estimate, counters, latency buffer, previous action
+    and reward terms cleared; then path, reference and observation frame, copied into every
+    history slot."""
+    row = ints[i, I_ROW]
+    for k in range(robot.shape[1]):
+        robot[i, k] = 0.0
+    for k in range(state.shape[1]):
+        state[i, k] = rest[k]
+    for k in range(3):
+        start = ref[row, 0, k]
+        state[i, S_POSE + k] = start + offsets[n, k] if offsets.shape[0] else start
+    for k in range(3):
+        robot[i, R_ODO_SCALE + k] = odo_scale[n, k]
+        robot[i, R_EST + k] = state[i, S_POSE + k]  # the estimate starts at the true pose
+        robot[i, R_WHEEL + k] = state[i, S_WHEELS + k]  # and the encoders at the wheel angles
+    robot[i, R_TIME_LIMIT] = time_limit
+    robot[i, R_ARRIVAL] = np.nan
+    ints[i, I_STEPS] = 0
+    ints[i, I_FIXES] = 0
+    ints[i, I_COLLISION] = 0
+    ints[i, I_DONE] = 0
+    for j in range(pending.shape[1]):
+        for k in range(3):
+            pending[i, j, k] = 0.0
+    for k in range(prev_action.shape[1]):
+        prev_action[i, k] = 0.0
+    for k in range(terms.shape[1]):
+        terms[i, k] = 0.0
+    refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, 0.0, 0.0)
+    write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, counts, frames)
+    for h in range(1, frames.shape[1]):
+        for k in range(frames.shape[2]):
+            frames[i, h, k] = frames[i, 0, k]
+
+
 @njit(cache=True, error_model="numpy", **CONTRACT)
 def reset_robots(
     idx, rest, offsets, odo_scale, time_limit, icfg, cfg, state, robot, ints, pending,
     prev_action, ref, coef, meta, counts, frames, terms,
 ):  # fmt: skip
-    """Start the episodes of robots ``idx`` (their table row and clean flag set, their draws
-    made): for robot ``idx[n]``, the plant state ``rest`` (at rest at the origin) moved to its
-    reference's start pose, plus ``offsets[n]`` if ``offsets`` has rows, odometry calibration
-    ``odo_scale[n]``, time limit ``time_limit[n]`` [s]; clock, estimate, counters, latency
-    buffer, previous action and reward terms cleared; then path, reference and observation
-    frame, copied into every history slot."""
+    """:func:`start_episode` of robots ``idx``, robot ``idx[n]`` with ``offsets[n]`` (if
+    ``offsets`` has rows), ``odo_scale[n]`` and ``time_limit[n]``."""
+    for n in range(idx.shape[0]):
+        start_episode(
+            idx[n], n, rest, offsets, odo_scale, time_limit[n], icfg, cfg, state, robot, ints,
+            pending, prev_action, ref, coef, meta, counts, frames, terms,
+        )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
+def next_row(i, draws, used) -> int:
+    """Robot ``i``'s next pre-drawn pool row: ``draws[i, used[i]]``, counted as used (the
+    caller refills a robot's draws before they run out)."""
+    row = draws[i, used[i]]
+    used[i] += 1
+    return row
+
+
+@njit(cache=True, error_model="numpy", **CONTRACT)
+def take_rows(idx, draws, used, out) -> None:
+    """:func:`next_row` of robots ``idx`` into ``out``."""
+    for n in range(idx.shape[0]):
+        out[n] = next_row(idx[n], draws, used)
+
+
+@njit(cache=True, error_model="numpy", **CONTRACT)
+def restart_robots(
+    idx, draws, used, limits, rest, offsets, odo_scale, icfg, cfg, state, robot, ints, pending,
+    prev_action, ref, coef, meta, counts, frames, terms, metrics, obs,
+):  # fmt: skip
+    """The autoreset of robots ``idx`` whose every reset draw is a pool row: each ended
+    episode's metrics into its column of ``metrics`` (:func:`episode_metric`), then a new
+    episode on the robot's next row (:func:`next_row`, time limit ``limits[row]``;
+    :func:`start_episode`) and its first observation into its row of ``obs`` ``(N, obs_dim)``.
+    ``offsets`` (no rows) and ``odo_scale`` are those of an undisturbed reset."""
+    dt = cfg[C_DT]
     for n in range(idx.shape[0]):
         i = idx[n]
-        row = ints[i, I_ROW]
-        for k in range(robot.shape[1]):
-            robot[i, k] = 0.0
-        for k in range(state.shape[1]):
-            state[i, k] = rest[k]
-        for k in range(3):
-            start = ref[row, 0, k]
-            state[i, S_POSE + k] = start + offsets[n, k] if offsets.shape[0] else start
-        for k in range(3):
-            robot[i, R_ODO_SCALE + k] = odo_scale[n, k]
-            robot[i, R_EST + k] = state[i, S_POSE + k]  # the estimate starts at the true pose
-            robot[i, R_WHEEL + k] = state[i, S_WHEELS + k]  # and the encoders at the wheel angles
-        robot[i, R_TIME_LIMIT] = time_limit[n]
-        robot[i, R_ARRIVAL] = np.nan
-        ints[i, I_STEPS] = 0
-        ints[i, I_FIXES] = 0
-        ints[i, I_COLLISION] = 0
-        ints[i, I_DONE] = 0
-        for j in range(pending.shape[1]):
-            for k in range(3):
-                pending[i, j, k] = 0.0
-        for k in range(prev_action.shape[1]):
-            prev_action[i, k] = 0.0
-        for k in range(terms.shape[1]):
-            terms[i, k] = 0.0
-        refresh(i, row, icfg, cfg, state, robot, ints, ref, coef, meta, counts, 0.0, 0.0)
-        write_frame(i, row, icfg, cfg, state, robot, prev_action, ref, coef, meta, counts, frames)
-        for h in range(1, frames.shape[1]):
-            for k in range(frames.shape[2]):
-                frames[i, h, k] = frames[i, 0, k]
+        episode_metric(i, dt, state, robot, ints, meta, metrics)
+        row = next_row(i, draws, used)
+        ints[i, I_ROW] = row
+        start_episode(
+            i, n, rest, offsets, odo_scale, limits[row], icfg, cfg, state, robot, ints, pending,
+            prev_action, ref, coef, meta, counts, frames, terms,
+        )  # fmt: skip
+        size = frames.shape[2]
+        for h in range(frames.shape[1]):
+            for k in range(size):
+                obs[i, h * size + k] = frames[i, h, k]

@@ -170,19 +170,12 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         returns it.
         """
         done = terminated | truncated
-        if not done.any():
-            return obs, None
         indices = np.flatnonzero(done)
-        ended = EndedEpisodes(
-            mask=done,
-            indices=indices,
-            obs=obs[indices],
-            success=self.core.status()["success"],
-            metrics=self.core.episode_metrics(done),
-        )
-        self.core.reset(done)
-        obs[indices] = self.core.observe(done)
-        return obs, ended
+        if not indices.size:
+            return obs, None
+        last, success = obs[indices], self.core.status()["success"]
+        metrics = self.core.restart(indices, obs)
+        return obs, EndedEpisodes(done, indices, last, success, metrics)
 
     def sub_env(self, index: int) -> SubEnv:
         """Sub-env ``index`` seen on its own (what SB3's ``get_attr`` and ``env_method`` reach)."""

@@ -444,7 +444,7 @@ def collides(boxes, row: int, side: float, px: float, py: float, radius: float) 
 
 
 # --------------------------------------------------------------------------- reward terms
-@njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
 def mean_square_change(a, prev, i: int, n: int) -> float:
     """``mean((a[i] - prev[i])^2)`` over the ``n`` components of row ``i``."""
     total = 0.0

@@ -32,6 +32,10 @@ from robotino_gym.envs import core
 from robotino_gym.envs.batch import BatchCore
 from robotino_gym.envs.config import EnvConfig
 from robotino_gym.envs.tasks import Episode
+from robotino_gym.metrics import METRIC_UNITS
+
+#: The masks' keys of ``final_info["episode_metrics"]``.
+_METRIC_MASKS = tuple(f"_{k}" for k in METRIC_UNITS)
 
 #: Task pool used by default for batches larger than this (see ``task_pool``).
 POOL_THRESHOLD = 16
@@ -137,12 +141,11 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
             done = ended.mask.copy()
             done.flags.writeable = False
             final_obs = np.empty(self.num_envs, dtype=object)
-            for j, i in enumerate(ended.indices.tolist()):
-                final_obs[i] = ended.obs[j]
+            final_obs[ended.indices] = list(ended.obs)  # a view of each row, one per slot
             final_info: dict[str, Any] = {
                 "is_success": ended.success,
                 "_is_success": done,
-                "episode_metrics": {**ended.metrics, **{f"_{k}": done for k in ended.metrics}},
+                "episode_metrics": {**ended.metrics, **dict.fromkeys(_METRIC_MASKS, done)},
                 "_episode_metrics": done,
             }
             infos["final_obs"], infos["_final_obs"] = final_obs, done

@@ -400,3 +400,21 @@ def test_observation_table_agrees_with_the_layout():
             expected.append(at(first, name) if first == last else f"{first}-{last}")
     assert _index_column(SplineTrackingEnv.__doc__) == expected
     assert _index_column(PathFollowingEnv.__doc__) == expected
+
+
+def test_single_env_status_follows_each_step_and_reset():
+    """The core's ``status()`` of a single env is its last step's report, and after a reset
+    the new episode's, as its ``info`` gives them."""
+    env = gym.make(IDS[0], tasks="examples")
+    core = env.unwrapped.core
+    _, info = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        status = core.status()
+        names = {"tracking_error": "tracking_error", "path_deviation": "path_deviation",
+                 "collision": "collision", "success": "is_success"}  # fmt: skip
+        for key, name in names.items():
+            assert status[key][0] == info[name], key
+        _, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, 3).astype(np.float32))
+        if terminated or truncated:
+            _, info = env.reset()

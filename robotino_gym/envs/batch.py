@@ -349,7 +349,7 @@ class BatchCore:
         pool, start_noise = self.task_pool, cfg.start_noise
         # start offsets and odometry calibrations, where drawn (else none, and the calibration
         # shared by every reset)
-        offsets = np.zeros((idx.size if start_noise > 0 else 0, 3))
+        offsets = np.zeros((idx.size, 3)) if start_noise > 0 else self._no_offsets
         odo_scale = np.ones((idx.size, 3)) if self.draws_disturbances else self._unit_scale
         if self._rows_only:  # a pool row is every draw
             new_rows = self._draw_rows(idx)
@@ -391,24 +391,25 @@ class BatchCore:
         """The autoreset of robots ``indices`` (ascending), whose episodes have ended: their
         episodes' metrics (as :meth:`episode_metrics` with their mask), then new episodes
         (:meth:`reset`), their first observations written into their rows of ``obs``
-        ``(N, obs_dim)``. Where every reset draw is a pool row this is one compiled call
-        (:func:`kernels.restart_robots`), with the same numbers."""
-        if not (self._rows_only and self._pool_filled):
+        ``(N, obs_dim)``. Where every reset draw is a pool row, metrics and new episodes are one
+        compiled call (:func:`kernels.restart_robots`), with the same numbers."""
+        if self._rows_only:
+            self._refill_rows(indices)
+            values = np.zeros((len(METRIC_UNITS), self.n))
+            t = self.tables
+            kernels.restart_robots(
+                indices, self._row_draws, self._rows_used, self._pool_limits, self._rest_state,
+                self._no_offsets, self._unit_scale, self.icfg, self.cfg, self.state, self.robot,
+                self.ints, self.pending, self.prev_action, t.ref, t.coef, t.meta, t.counts,
+                self.frames, self.terms, values,
+            )  # fmt: skip
+            self._last = None
+            metrics = dict(zip(METRIC_UNITS, values, strict=True))
+        else:
             metrics = self._metrics(indices)
             self._reset(indices)
-            obs[indices] = self.frames[indices].reshape(-1, self.obs_dim)
-            return metrics
-        self._refill_rows(indices)
-        values = np.zeros((len(METRIC_UNITS), self.n))
-        t = self.tables
-        kernels.restart_robots(
-            indices, self._row_draws, self._rows_used, self._pool_limits, self._rest_state,
-            self._no_offsets, self._unit_scale, self.icfg, self.cfg, self.state, self.robot,
-            self.ints, self.pending, self.prev_action, t.ref, t.coef, t.meta, t.counts,
-            self.frames, self.terms, values, obs,
-        )  # fmt: skip
-        self._last = None
-        return dict(zip(METRIC_UNITS, values, strict=True))
+        obs[indices] = self.frames[indices].reshape(-1, self.obs_dim)
+        return metrics
 
     def _draw_rows(self, idx: NDArray[np.intp]) -> NDArray[np.int64]:
         """The next pool row of each robot in ``idx``, from its generator: the numbers of one
@@ -518,6 +519,7 @@ class BatchCore:
         report, flags = self._report, self._flags
         step_robots: Callable[..., None] = kernels.step_robots  # a compiled dispatcher
         step_robots(0, 1, *self._kernel_arrays(action), report, flags)
+        self._last = (report, flags)
         return (
             self.frames[0].reshape(self.obs_dim).copy(),
             report.item(O_REWARD),
@@ -548,7 +550,7 @@ class BatchCore:
     def status(self) -> dict[str, NDArray]:
         """Every robot's ``tracking_error`` and ``path_deviation`` [m] (float64), ``collision``
         and ``success`` (bool) after its last step or reset, each ``(N,)``: rows of the last
-        batch step's report or, after a reset, of a new report read from the state
+        step's report or, after a reset, of a new report read from the state
         (:func:`kernels.report_robots`)."""
         if self._last is None:
             report = np.empty((kernels.REPORT_SIZE, self.n))

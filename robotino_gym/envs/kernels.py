@@ -397,12 +397,19 @@ def project(coef, row: int, spacing: float, length: float, n_path: int, px, py, 
     return s, norm(vx + d1x * du - px, vy + d1y * du - py)
 
 
+@njit(cache=True, error_model="numpy", inline="always", **CONTRACT)
+def wall_distance(side: float, px: float, py: float) -> float:
+    """Distance of ``(px, py)`` to the nearest wall of a ``side`` square field [m] (negative
+    outside)."""
+    return min(min(py, side - px), min(side - py, px))
+
+
 @njit(cache=True, error_model="numpy", **UNCOUNTED, **CONTRACT)
 def clearance(boxes, row: int, side: float, px: float, py: float) -> float:
     """Least signed distance of ``(px, py)`` to the rectangles of table row ``row`` of ``boxes``
     ``(rows, n_boxes, 6)`` and to the four walls of a ``side`` square field [m]
     (:meth:`robotino_gym.field.Boxes.signed_distance`)."""
-    d = min(min(py, side - px), min(side - py, px))
+    d = wall_distance(side, px, py)
     for b in range(boxes.shape[1]):
         d = min(
             d,
@@ -427,7 +434,7 @@ def collides(boxes, row: int, side: float, px: float, py: float, radius: float) 
     centre less ``hx + hy`` (which bounds its circumradius), so a rectangle whose centre is
     farther than ``radius + hx + hy`` plus :data:`SKIP_MARGIN` cannot be the one nearer than
     ``radius``, and its :func:`~robotino_gym.field.geometry.box_distance` is not computed."""
-    if min(min(py, side - px), min(side - py, px)) < radius:
+    if wall_distance(side, px, py) < radius:
         return True
     for b in range(boxes.shape[1]):
         dx, dy = px - boxes[row, b, B_CX], py - boxes[row, b, B_CY]
@@ -1040,24 +1047,19 @@ def take_rows(idx, draws, used, out) -> None:
 @njit(cache=True, error_model="numpy", **CONTRACT)
 def restart_robots(
     idx, draws, used, limits, rest, offsets, odo_scale, icfg, cfg, state, robot, ints, pending,
-    prev_action, ref, coef, meta, counts, frames, terms, metrics, obs,
+    prev_action, ref, coef, meta, counts, frames, terms, metrics,
 ):  # fmt: skip
     """The autoreset of robots ``idx`` whose every reset draw is a pool row: each ended
     episode's metrics into its column of ``metrics`` (:func:`episode_metric`), then a new
     episode on the robot's next row (:func:`next_row`, time limit ``limits[row]``;
-    :func:`start_episode`) and its first observation into its row of ``obs`` ``(N, obs_dim)``.
-    ``offsets`` (no rows) and ``odo_scale`` are those of an undisturbed reset."""
+    :func:`start_episode`). ``offsets`` (no rows) and ``odo_scale`` are those of an undisturbed
+    reset."""
     dt = cfg[C_DT]
     for n in range(idx.shape[0]):
         i = idx[n]
         episode_metric(i, dt, state, robot, ints, meta, metrics)
-        row = next_row(i, draws, used)
-        ints[i, I_ROW] = row
+        ints[i, I_ROW] = next_row(i, draws, used)
         start_episode(
-            i, n, rest, offsets, odo_scale, limits[row], icfg, cfg, state, robot, ints, pending,
-            prev_action, ref, coef, meta, counts, frames, terms,
+            i, n, rest, offsets, odo_scale, limits[ints[i, I_ROW]], icfg, cfg, state, robot, ints,
+            pending, prev_action, ref, coef, meta, counts, frames, terms,
         )  # fmt: skip
-        size = frames.shape[2]
-        for h in range(frames.shape[1]):
-            for k in range(size):
-                obs[i, h * size + k] = frames[i, h, k]

@@ -136,9 +136,9 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         infos = self._infos()  # of the step's last state, before any reset
         obs, ended = self.autoreset(obs, terminated, truncated)
         if ended is not None:
-            # one read-only copy of the mask for every key's mask (a key's mask says which
-            # sub-envs its array holds a value for)
-            done = ended.mask.copy()
+            # the ended mask, read-only, for every key's mask (a key's mask says which sub-envs
+            # its array holds a value for)
+            done = ended.mask
             done.flags.writeable = False
             final_obs = np.empty(self.num_envs, dtype=object)
             final_obs[ended.indices] = list(ended.obs)  # a view of each row, one per slot

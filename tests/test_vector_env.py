@@ -268,7 +268,9 @@ def test_compiled_restart_equals_metrics_then_reset():
     """Where every reset draw is a pool row, the autoreset is one compiled call
     (``kernels.restart_robots``); its observations, rewards, final observations and episode
     metrics equal those of the general path (metrics, then ``reset``), bit for bit. Half the
-    robots stand still, so their episodes run into the time limit."""
+    robots stand still, so their episodes run into the time limit; midway every robot gets a
+    new generator and half of them are reset, so that the others' next autoresets draw their
+    pool rows from the new generators too."""
 
     def rollout(compiled):
         envs = gym.make_vec(
@@ -279,7 +281,9 @@ def test_compiled_restart_equals_metrics_then_reset():
         envs.reset(seed=7)
         rng = np.random.default_rng(2)
         out = []
-        for _ in range(900):
+        for k in range(900):
+            if k == 450:
+                envs.reset(seed=11, options={"reset_mask": np.arange(40) % 4 < 2})
             actions = rng.uniform(-1, 1, (40, 3)) * (np.arange(40) % 2)[:, None]
             obs, reward, terminated, truncated, infos = envs.step(actions)
             final = infos.get("final_info", {}).get("episode_metrics", {})

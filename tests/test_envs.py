@@ -408,11 +408,11 @@ def test_single_env_status_follows_each_step_and_reset():
     env = gym.make(IDS[0], tasks="examples")
     core = env.unwrapped.core
     _, info = env.reset(seed=0)
+    names = {"tracking_error": "tracking_error", "path_deviation": "path_deviation",
+             "collision": "collision", "success": "is_success"}  # fmt: skip
     rng = np.random.default_rng(0)
     for _ in range(40):
         status = core.status()
-        names = {"tracking_error": "tracking_error", "path_deviation": "path_deviation",
-                 "collision": "collision", "success": "is_success"}  # fmt: skip
         for key, name in names.items():
             assert status[key][0] == info[name], key
         _, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, 3).astype(np.float32))

@@ -9,10 +9,11 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.integrate import quad
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, PPoly
 from scipy.optimize import minimize_scalar
 
 from robotino_gym.trajectory import SplinePath
+from robotino_gym.trajectory import spline as spline_module
 from robotino_gym.trajectory.spline import natural_index_spline
 
 # The example tracks of robotino_gym/field/data/examples.json [m].
@@ -472,3 +473,55 @@ def test_frame_equals_the_single_evaluations(reparam):
     assert np.array_equal(frame.heading_rate, path.heading_rate(s))
     with pytest.raises(ValueError, match="finite"):
         path.frame([0.0, np.nan])
+
+
+@pytest.mark.parametrize("points", [2, 3, 5, 9])
+def test_compiled_evaluation_is_scipys_ppoly_bit_for_bit(points):
+    # the path's kernels evaluate its piecewise polynomials themselves; the oracle is scipy's
+    # PPoly on the same coefficients, inside, on and beyond the breakpoints
+    rng = np.random.default_rng(points)
+    wp = np.cumsum(rng.normal(0.0, 1.0, (points, 2)), axis=0)
+    cubic = index_spline(wp)
+    n = points - 1
+    x = np.concatenate([np.linspace(-0.7, n + 0.7, 301), np.arange(points, dtype=float)])
+    quintic = PPoly(rng.normal(0.0, 1.0, (6, n, 3)), np.cumsum(rng.uniform(0.1, 2.0, n + 1)))
+    xq = np.concatenate([np.linspace(quintic.x[0] - 1, quintic.x[-1] + 1, 301), quintic.x])
+    for poly, at in ((cubic, x), (spline_module._jet(cubic), x), (quintic, xq)):
+        assert np.array_equal(spline_module._at(poly, at), poly(at))
+    assert np.array_equal(spline_module._at(cubic, 0.5), cubic(0.5))  # a scalar query
+    with pytest.raises(ValueError, match="cubic and quintic"):
+        spline_module._at(cubic.derivative(), x)
+
+
+@pytest.mark.parametrize("reparam", ["exact", "thesis"])
+def test_compiled_frame_is_the_numpy_formulas_bit_for_bit(reparam):
+    # the frame kernel against the formulas written in NumPy on scipy's evaluation of the same
+    # spline: r(k(s)), the unit tangent r'/|r'| ("exact") or r' ("thesis"), the tangent's
+    # direction on the unwrapped branch, and the heading rate (x'y'' - y'x'') / |r'|^3 ("exact",
+    # the curvature) or / |r'|^2 ("thesis"); double loop, so the heading passes 2 pi
+    t = np.linspace(0.0, 4.0 * np.pi, 17)
+    wp = np.stack([np.cos(t) + 0.1 * t, np.sin(t)], axis=-1)
+    path = SplinePath(wp, reparam)
+    s = np.concatenate([np.linspace(0.0, path.length, 997), path.arc_table, path.knots])
+    if reparam == "exact":
+        k_of_s = PPoly(path._k_c[..., 0], path._k_breaks)
+        k = np.minimum(np.maximum(k_of_s(s), 0.0), len(wp) - 1.0)
+    else:
+        k = s
+    jet = PPoly(path._jet_c, path._jet_breaks)(k)
+    r, r1, r2 = jet[:, 0:2], jet[:, 2:4], jet[:, 4:6]
+    speed = np.sqrt(r1[:, 0] ** 2 + r1[:, 1] ** 2)
+    cross = r1[:, 0] * r2[:, 1] - r1[:, 1] * r2[:, 0]
+    raw = np.arctan2(r1[:, 1], r1[:, 0])
+    ref = np.interp(s, path.arc_table, path._heading_tab)
+    frame = path.frame(s)
+    assert np.array_equal(frame.position, r)
+    assert np.array_equal(frame.heading, raw + 2.0 * np.pi * np.round((ref - raw) / (2.0 * np.pi)))
+    assert frame.heading[-1] - frame.heading[0] > 3.0 * np.pi  # unwrapped over the two loops
+    if reparam == "exact":
+        assert np.array_equal(frame.tangent, r1 / speed[:, None])
+        assert np.array_equal(frame.heading_rate, cross / speed**3)
+    else:
+        assert np.array_equal(frame.tangent, r1)
+        assert np.array_equal(frame.heading_rate, cross / (r1[:, 0] ** 2 + r1[:, 1] ** 2))
+    assert np.array_equal(path.derivatives(s)[0], r)

@@ -24,9 +24,11 @@ is the goal, one before the start is the start. NaN or inf arc lengths raise Val
 from __future__ import annotations
 
 import functools
+import math
 from typing import Literal, NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline, PPoly
 from scipy.linalg.lapack import dgtsv
@@ -43,6 +45,106 @@ _DUPLICATE_TOL = 1e-9  # [m] consecutive waypoints closer than this count as equ
 _PROJECT_SPACING = 0.02  # [m] coarse sample spacing of project()
 _PROJECT_ITERATIONS = 12  # safeguarded Newton steps of project()
 _PROJECT_CANDIDATES = 3  # coarse local minima refined by project()
+_TWO_PI = 2.0 * math.pi
+
+
+# ------------------------------------------------------------------------ compiled evaluation
+# The path's piecewise polynomials are built as scipy PPoly objects and evaluated by these
+# kernels, in one pass over the queries. The arithmetic is PPoly's: the piece holding x (x_i <=
+# x < x_(i+1), the last piece from its end on, the first before the start) and the sum of
+# c_p (x - x_i)^p over p with the powers built up by multiplication, so the values equal
+# PPoly's bit for bit (tests/test_trajectory_spline.py checks it). PPoly's call costs about
+# 11 us before its first point and a path frame some 20 NumPy calls more; at a reset they
+# were most of the table building. No fast-math flag: the sums are rounded as in scipy.
+
+
+@njit(cache=True, inline="always")
+def _piece(breaks: NDArray, x: float) -> int:
+    lo, hi = 0, breaks.shape[0] - 2
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if breaks[mid] <= x:
+            lo = mid
+        else:
+            hi = mid - 1
+    return lo
+
+
+@njit(cache=True, inline="always")
+def _poly(c: NDArray, i: int, j: int, u: float) -> float:
+    """Column ``j`` of piece ``i`` of the cubic or quintic PPoly coefficients ``c`` ``(order,
+    pieces, dims)`` at ``u = x - x_i``: PPoly's sum over the powers of ``u``, lowest first."""
+    u2 = u * u
+    u3 = u2 * u
+    if c.shape[0] == 4:
+        return 0.0 + c[3, i, j] + c[2, i, j] * u + c[1, i, j] * u2 + c[0, i, j] * u3
+    u4 = u3 * u
+    u5 = u4 * u
+    return (
+        0.0 + c[5, i, j] + c[4, i, j] * u + c[3, i, j] * u2 + c[2, i, j] * u3
+        + c[1, i, j] * u4 + c[0, i, j] * u5
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def _ppoly_rows(breaks: NDArray, c: NDArray, x: NDArray, out: NDArray) -> None:
+    """``out[n] = PPoly(c, breaks)(x[n])``, ``c`` ``(order, pieces, dims)``, ``out`` ``(N,
+    dims)``."""
+    for n in range(x.shape[0]):
+        i = _piece(breaks, x[n])
+        u = x[n] - breaks[i]
+        for j in range(c.shape[2]):
+            out[n, j] = _poly(c, i, j, u)
+
+
+@njit(cache=True)
+def _native_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, out):
+    """``out[n]``: r, r', r'' w.r.t. the spline's own parameter at arc length ``s[n]`` (in [0,
+    length]): at k = k(s) clamped to [0, k_max] for ``exact``, else at s; ``out`` ``(N, 6)``."""
+    for n in range(s.shape[0]):
+        q = s[n]
+        if exact:
+            i = _piece(k_breaks, q)
+            q = min(max(_poly(k_c, i, 0, q - k_breaks[i]), 0.0), k_max)
+        i = _piece(jet_breaks, q)
+        u = q - jet_breaks[i]
+        for j in range(6):
+            out[n, j] = _poly(jet_c, i, j, u)
+
+
+@njit(cache=True)
+def _frame_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, s_tab, heading_tab, out):
+    """The path frame at every ``s``: ``out`` ``(N, 6)`` holds x, y, the tangent dr/ds, the
+    heading and its rate d(heading)/ds (:meth:`SplinePath.frame`). The heading is the
+    tangent's direction, taken to the turn nearest the unwrapped heading table's at ``s``."""
+    _native_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, out)
+    for n in range(s.shape[0]):
+        x1, y1, x2, y2 = out[n, 2], out[n, 3], out[n, 4], out[n, 5]
+        speed = math.sqrt(x1 * x1 + y1 * y1)
+        cross = x1 * y2 - y1 * x2
+        raw = math.atan2(y1, x1)
+        j = _piece(s_tab, s[n])
+        slope = (heading_tab[j + 1] - heading_tab[j]) / (s_tab[j + 1] - s_tab[j])
+        ref = slope * (s[n] - s_tab[j]) + heading_tab[j]
+        out[n, 4] = raw + _TWO_PI * np.rint((ref - raw) / _TWO_PI)
+        if exact:  # a unit tangent; the rate is the curvature
+            out[n, 2], out[n, 3] = x1 / speed, y1 / speed
+            out[n, 5] = cross / math.pow(speed, 3.0)
+        else:
+            out[n, 5] = cross / (x1 * x1 + y1 * y1)
+
+
+def _at(poly: PPoly, x: ArrayLike) -> NDArray:
+    """``poly(x)`` (:func:`_ppoly_rows`): shape ``x.shape`` plus the values' shape."""
+    x = np.asarray(x, dtype=float)
+    c = np.ascontiguousarray(poly.c, dtype=float)
+    if c.shape[0] not in (4, 6):
+        raise ValueError(f"only cubic and quintic pieces are evaluated, got order {c.shape[0]}")
+    value_shape = c.shape[2:]
+    c = c.reshape(c.shape[0], c.shape[1], -1)
+    out = np.empty((x.size, c.shape[2]))
+    _ppoly_rows(poly.x, c, np.ascontiguousarray(x.reshape(-1)), out)
+    return out.reshape(x.shape + value_shape)
 
 
 def _cross(a: NDArray, b: NDArray) -> NDArray:
@@ -210,38 +312,42 @@ class SplinePath:
 
         # (3.23)-(3.26): x(k) and y(k), natural end conditions S'' = 0 (3.21, SPEC erratum 3.20)
         index_spline = natural_index_spline(wp)
-        self._r_k = index_spline
-        self._jet_k = _jet(index_spline)
+        jet_k = _jet(index_spline)
 
         # arc-length table: (3.34) by composite Gauss-Legendre quadrature per sub-interval
         steps = _TABLE_STEPS
         if reparam == "thesis":  # intermediate points must lie on the table
             steps = (self._intermediate + 1) * -(-_TABLE_STEPS // (self._intermediate + 1))
         base = np.linspace(0.0, n, n * steps + 1)
-        jet_base = self._jet_k(base)
+        jet_base = _at(jet_k, base)
         if steps == _TABLE_STEPS:
             self._check_cusps(jet_base[:, 2:4], base)
         else:  # the turn-back test always on 16 steps per piece (the planner relies on that)
             k_cusp = np.linspace(0.0, n, n * _TABLE_STEPS + 1)
-            self._check_cusps(self._jet_k(k_cusp)[:, 2:4], k_cusp)
-        k_tab, is_base, s_tab, jet_tab, k_of_s = self._table(base, jet_base)
+            self._check_cusps(_at(jet_k, k_cusp)[:, 2:4], k_cusp)
+        k_tab, is_base, s_tab, jet_tab, k_of_s = self._table(jet_k, base, jet_base)
         s_base = s_tab[is_base]
         self._knots = s_base[::steps].copy()
         self._knots.setflags(write=False)
         self._length = float(s_tab[-1])
 
+        # what the kernels evaluate (_native_rows): the spline's jet over its own parameter, for
+        # "exact" behind k(s)
+        self._k_max = float(n)
         if reparam == "exact":
-            self._k_of_s = k_of_s
+            self._k_breaks, self._k_c = k_of_s.x, k_of_s.c.reshape(6, -1, 1)
+            self._jet_breaks, self._jet_c = jet_k.x, jet_k.c
             tangent_tab = jet_tab[:, 2:4]
         else:
             # (3.35)-(3.37): x(s), y(s) through the knots and the intermediate points
             stride = steps // (self._intermediate + 1)
             fit_s = s_base[::stride]
-            fit_r = self._r_k(base[::stride])
+            fit_r = _at(index_spline, base[::stride])
             fit_r[:: self._intermediate + 1] = wp  # the knots exactly
-            self._r_s = CubicSpline(fit_s, fit_r, axis=0, bc_type="natural")
-            self._jet_s = _jet(self._r_s)
-            tangent_tab = self._jet_s(s_tab)[:, 2:4]
+            jet_s = _jet(CubicSpline(fit_s, fit_r, axis=0, bc_type="natural"))
+            self._k_breaks, self._k_c = np.zeros(2), np.zeros((6, 1, 1))  # unused
+            self._jet_breaks, self._jet_c = jet_s.x, np.ascontiguousarray(jet_s.c)
+            tangent_tab = _at(jet_s, s_tab)[:, 2:4]
             self._check_cusps(tangent_tab, k_tab)
         # unwrapped heading table: makes heading(s) continuous in s for any query shape
         s_tab.setflags(write=False)
@@ -251,8 +357,9 @@ class SplinePath:
         turn -= (2.0 * np.pi) * np.round(turn / (2.0 * np.pi))
         self._heading_tab = np.concatenate([raw[:1], raw[0] + np.cumsum(turn)])
 
+    @staticmethod
     def _table(
-        self, k_tab: NDArray, jet_tab: NDArray
+        jet_k: PPoly, k_tab: NDArray, jet_tab: NDArray
     ) -> tuple[NDArray, NDArray, NDArray, NDArray, PPoly]:
         """Arc-length table s(k) by quadrature (3.34) and its inverse k(s), refined as needed.
 
@@ -268,7 +375,7 @@ class SplinePath:
             quarter = 0.25 * step
             centres = k_tab[:-1, None] + quarter[:, None] * np.array([1.0, 3.0])
             nodes = centres[..., None] + quarter[:, None, None] * _GAUSS_NODES
-            halves = quarter[:, None] * (_norm(self._jet_k(nodes)[..., 2:4]) @ _GAUSS_WEIGHTS)
+            halves = quarter[:, None] * (_norm(_at(jet_k, nodes)[..., 2:4]) @ _GAUSS_WEIGHTS)
             s_tab = np.concatenate([[0.0], np.cumsum(halves.sum(axis=1))])
             r1, r2 = jet_tab[:, 2:4], jet_tab[:, 4:6]
             speed = _norm(r1)
@@ -276,15 +383,15 @@ class SplinePath:
             if level == _REFINE_LEVELS:
                 break
             middle = k_tab[:-1] + 0.5 * step
-            miss = np.abs(k_of_s(s_tab[:-1] + halves[:, 0]) - middle)
-            bad = np.flatnonzero(miss * _norm(self._jet_k(middle)[:, 2:4]) > _TABLE_TOL)
+            miss = np.abs(_at(k_of_s, s_tab[:-1] + halves[:, 0]) - middle)
+            bad = np.flatnonzero(miss * _norm(_at(jet_k, middle)[:, 2:4]) > _TABLE_TOL)
             if not bad.size:
                 break
             new = (k_tab[bad, None] + step[bad, None] * np.array([0.25, 0.5, 0.75])).ravel()
             order = np.argsort(np.concatenate([k_tab, new]), kind="stable")
             k_tab = np.concatenate([k_tab, new])[order]
             is_base = np.concatenate([is_base, np.zeros(new.size, dtype=bool)])[order]
-            jet_tab = self._jet_k(k_tab)
+            jet_tab = _at(jet_k, k_tab)
         return k_tab, is_base, s_tab, jet_tab, k_of_s
 
     @staticmethod
@@ -353,17 +460,24 @@ class SplinePath:
             )
         return np.minimum(np.maximum(s, 0.0), self._length)
 
-    def _k(self, s: NDArray) -> NDArray:
-        return np.minimum(np.maximum(self._k_of_s(s), 0.0), self._waypoints.shape[0] - 1.0)
+    def _rows(self, s: NDArray) -> tuple[NDArray, NDArray]:
+        """Clamped ``s`` as the kernels take it, and their output rows for it."""
+        q = np.ascontiguousarray(s.reshape(-1))
+        return q, np.empty((q.size, 6))
+
+    def _spline(self) -> tuple[NDArray, NDArray, float, NDArray, NDArray, bool]:
+        """The kernels' arguments describing the spline (:func:`_native_rows`)."""
+        return (self._k_breaks, self._k_c, self._k_max, self._jet_breaks, self._jet_c,
+                self._reparam == "exact")  # fmt: skip
 
     def _position(self, s: NDArray) -> NDArray:
-        if self._reparam == "exact":
-            return self._r_k(self._k(s))
-        return self._r_s(s)
+        return self._native(s)[0]
 
     def _native(self, s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """r, r', r'' w.r.t. the spline's own parameter (k for "exact", s for "thesis")."""
-        jet = self._jet_k(self._k(s)) if self._reparam == "exact" else self._jet_s(s)
+        q, jet = self._rows(s)
+        _native_rows(q, *self._spline(), jet)
+        jet = jet.reshape(*s.shape, 6)
         return jet[..., 0:2], jet[..., 2:4], jet[..., 4:6]
 
     def _derivatives(self, s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
@@ -384,8 +498,7 @@ class SplinePath:
 
     def tangent(self, s: ArrayLike) -> NDArray:
         """Tangent dr/ds, shape s.shape + (2,); a unit vector for ``reparam="exact"``."""
-        _, r1, _ = self._native(self._clamp(s))
-        return self._tangent_of(r1)
+        return self.frame(s).tangent
 
     def heading(self, s: ArrayLike) -> NDArray:
         """Tangent direction atan2(dy/ds, dx/ds) (3.53) [rad], continuous along s.
@@ -393,9 +506,7 @@ class SplinePath:
         heading(0) lies in (-pi, pi]; further on the angle is unwrapped, so a path that loops
         twice ends near heading(0) + 4 pi.
         """
-        s = self._clamp(s)
-        _, r1, _ = self._native(s)
-        return self._heading_of(s, r1)
+        return self.frame(s).heading
 
     def curvature(self, s: ArrayLike) -> NDArray:
         """Signed curvature kappa = (x'y'' - y'x'')/|r'|^3 [1/m], positive turning left."""
@@ -408,35 +519,17 @@ class SplinePath:
         The feed-forward yaw rate is s_dot times this (SPEC 6.6, erratum 4.10). It equals the
         curvature for ``reparam="exact"``; for ``"thesis"`` it differs by the factor |r'(s)|.
         """
-        _, r1, r2 = self._native(self._clamp(s))
-        return self._heading_rate_of(r1, r2)
+        return self.frame(s).heading_rate
 
     def frame(self, s: ArrayLike) -> PathFrame:
         """Position, tangent, heading and heading rate at ``s`` from one evaluation of the
         spline: the values of :meth:`position`, :meth:`tangent`, :meth:`heading` and
         :meth:`heading_rate`, for sampling all four on one grid."""
         s = self._clamp(s)
-        r, r1, r2 = self._native(s)
-        return PathFrame(
-            r, self._tangent_of(r1), self._heading_of(s, r1), self._heading_rate_of(r1, r2)
-        )
-
-    # the formulas shared by the methods above, from the derivatives w.r.t. the spline's own
-    # parameter (:meth:`_native`)
-    def _tangent_of(self, r1: NDArray) -> NDArray:
-        if self._reparam == "thesis":
-            return r1
-        return r1 / _norm(r1)[..., None]
-
-    def _heading_of(self, s: NDArray, r1: NDArray) -> NDArray:
-        raw = np.arctan2(r1[..., 1], r1[..., 0])  # along the tangent, also for "exact"
-        ref = np.interp(s, self._s_tab, self._heading_tab)
-        return raw + 2.0 * np.pi * np.round((ref - raw) / (2.0 * np.pi))
-
-    def _heading_rate_of(self, r1: NDArray, r2: NDArray) -> NDArray:
-        if self._reparam == "exact":  # |dr/ds| = 1: the curvature
-            return _curvature_of(r1, r2)
-        return _cross(r1, r2) / (r1[..., 0] ** 2 + r1[..., 1] ** 2)
+        q, f = self._rows(s)
+        _frame_rows(q, *self._spline(), self._s_tab, self._heading_tab, f)  # (3.53), SPEC 6.6
+        f = f.reshape(*s.shape, 6)
+        return PathFrame(f[..., 0:2], f[..., 2:4], f[..., 4], f[..., 5])
 
     # ---------------------------------------------------------------------------- projection
     def project(self, points: ArrayLike, s_guess: ArrayLike, window: ArrayLike) -> NDArray:

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
+from numba import njit
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 
@@ -163,45 +164,75 @@ class SinoidProfile:
         """t_e = s_e / v + t_b [s] (3.39)."""
         return self.length / self.v_peak + self.accel_time
 
-    def _phases(self, t: ArrayLike) -> tuple[NDArray, float, float, float]:
-        t_b = self.accel_time
-        t_e = self.duration
-        return np.minimum(np.maximum(_times(t), 0.0), t_e), t_b, t_e - t_b, t_e  # (3.40)
+    def _at(self, t: ArrayLike, which: int) -> NDArray:
+        """s (``which`` 0), v (1) or a (2) at ``t`` (:func:`_sinoid_rows`)."""
+        t = _times(t)
+        t_b, t_e, a, v = self.accel_time, self.duration, self.a_max, self.v_peak
+        # the closed forms' constant factors, grouped as the formulas below write them
+        constants = (
+            self.length, a, v, t_b, t_e, t_e - t_b, 2.0 * np.pi / t_b, np.pi / t_b,
+            t_b**2 / (8.0 * np.pi**2), 0.25 * a * t_b**2, t_e**2, 2.0 * t_b**2,
+            t_b**2 / (4.0 * np.pi**2), t_b / (4.0 * np.pi),
+        )  # fmt: skip
+        out = np.empty(t.shape)
+        _sinoid_rows(np.ascontiguousarray(t.reshape(-1)), which, *constants, out.reshape(-1))
+        return out
 
     def s(self, t: ArrayLike) -> NDArray:
         """Arc length s(t) [m]."""
-        t, t_b, t_v, t_e = self._phases(t)
-        a, v, w = self.a_max, self.v_peak, 2.0 * np.pi / t_b
-        acc = a * (0.25 * t**2 + t_b**2 / (8.0 * np.pi**2) * (np.cos(w * t) - 1.0))  # (3.43)
-        cruise = v * (t - t_b) + 0.25 * a * t_b**2  # (3.45), s(t_b) = a t_b^2 / 4
-        brake = (0.5 * a) * (
-            t_e * (t + t_b)
-            - 0.5 * (t**2 + t_e**2 + 2.0 * t_b**2)
-            + t_b**2 / (4.0 * np.pi**2) * (1.0 - np.cos(w * (t - t_v)))
-        )  # (3.48)
-        s = np.where(t <= t_b, acc, np.where(t <= t_v, cruise, brake))
-        return np.where(t >= t_e, self.length, s)
+        return self._at(t, 0)
 
     def v(self, t: ArrayLike) -> NDArray:
         """Speed s_dot(t) [m/s]."""
-        t, t_b, t_v, t_e = self._phases(t)
-        a, w = self.a_max, 2.0 * np.pi / t_b
-
-        def ramp(x: NDArray) -> NDArray:  # (3.42)
-            return a * (0.5 * x - t_b / (4.0 * np.pi) * np.sin(w * x))
-
-        v = np.where(
-            t <= t_b, ramp(t), np.where(t <= t_v, self.v_peak, self.v_peak - ramp(t - t_v))
-        )  # (3.42), (3.44), (3.47)
-        return np.where(t >= t_e, 0.0, v)
+        return self._at(t, 1)
 
     def a(self, t: ArrayLike) -> NDArray:
         """Acceleration s_ddot(t) [m/s^2]."""
-        t, t_b, t_v, t_e = self._phases(t)
-        pulse = self.a_max * np.sin(np.pi / t_b * t) ** 2  # (3.41)
-        brake = -self.a_max * np.sin(np.pi / t_b * (t - t_v)) ** 2  # (3.46)
-        a = np.where(t <= t_b, pulse, np.where(t <= t_v, 0.0, brake))
-        return np.where(t >= t_e, 0.0, a)
+        return self._at(t, 2)
+
+
+@njit(cache=True)
+def _sinoid_rows(
+    t, which, length, a, v, t_b, t_e, t_v, w, w_half, acc_c, cruise_c, t_e2, t_b2x2, brake_c,
+    ramp_c, out,
+):  # fmt: skip
+    """s (``which`` 0), v (1) or a (2) of :class:`SinoidProfile` at the times ``t``, clamped to
+    [0, t_e]: acceleration until t_b, cruise until t_v = t_e - t_b, braking until t_e, then rest
+    at the goal (3.40-3.48). ``w`` is 2 pi / t_b, ``w_half`` pi / t_b; the other constants are
+    the formulas' factors that depend on the profile only."""
+    for n in range(t.shape[0]):
+        tau = min(max(t[n], 0.0), t_e)
+        phase = 0 if tau <= t_b else (1 if tau <= t_v else 2)
+        x = tau - t_v  # time into the braking
+        if which == 0:
+            if phase == 0:
+                value = a * (0.25 * (tau * tau) + acc_c * (math.cos(w * tau) - 1.0))  # (3.43)
+            elif phase == 1:
+                value = v * (tau - t_b) + cruise_c  # (3.45), s(t_b) = a t_b^2 / 4
+            else:
+                value = (0.5 * a) * (
+                    t_e * (tau + t_b) - 0.5 * (tau * tau + t_e2 + t_b2x2)
+                    + brake_c * (1.0 - math.cos(w * x))
+                )  # (3.48)  # fmt: skip
+            out[n] = length if tau >= t_e else value
+        elif which == 1:
+            if phase == 0:
+                value = a * (0.5 * tau - ramp_c * math.sin(w * tau))  # (3.42)
+            elif phase == 1:
+                value = v  # (3.44)
+            else:
+                value = v - a * (0.5 * x - ramp_c * math.sin(w * x))  # (3.47)
+            out[n] = 0.0 if tau >= t_e else value
+        else:
+            if phase == 0:
+                sine = math.sin(w_half * tau)
+                value = a * (sine * sine)  # (3.41)
+            elif phase == 1:
+                value = 0.0
+            else:
+                sine = math.sin(w_half * x)
+                value = -a * (sine * sine)  # (3.46)
+            out[n] = 0.0 if tau >= t_e else value
 
 
 @dataclass(frozen=True)

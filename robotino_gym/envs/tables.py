@@ -28,6 +28,9 @@ from robotino_gym.field import Boxes
 
 #: Arc-length spacing of the path table [m].
 PATH_SPACING = 0.02
+# the path table's columns of (x, y, phi) and of their derivatives d/ds
+_VALUE_COLUMNS = (0, 1, 4)
+_SLOPE_COLUMNS = (2, 3, 5)
 
 
 @dataclass
@@ -124,7 +127,7 @@ class EpisodeTables:
         self.path[row, m:, 5] = 0.0
         self.n_path[row] = m
         self.spacing[row] = path.length / (m - 1)
-        self.coef[row] = _power_form(self.path[row], self.spacing[row], self.coef.shape[1])
+        _power_form(self.path, row, float(self.spacing[row]), self.coef)
         self.length[row] = path.length
         self.duration[row] = reference.duration
         self.goal[row] = frame.position[-1]  # s[-1] is the length
@@ -254,18 +257,18 @@ def _collide_rows(boxes, meta, rows, points, deviation, radius, out):
             out[i] = kernels.collides(boxes, r, side, points[i, 0], points[i, 1], radius)
 
 
-def _power_form(path: NDArray, h: float, intervals: int) -> NDArray:
-    """Power-basis coefficients ``(intervals, 4, 3)`` of the Hermite cubics of one path row."""
-    p0 = path[:-1][:intervals][..., [0, 1, 4]]
-    p1 = path[1:][:intervals][..., [0, 1, 4]]
-    m0 = h * path[:-1][:intervals][..., [2, 3, 5]]
-    m1 = h * path[1:][:intervals][..., [2, 3, 5]]
-    coef = np.empty((p0.shape[0], 4, 3))
-    coef[:, 0] = p0
-    coef[:, 1] = m0
-    coef[:, 2] = 3.0 * (p1 - p0) - 2.0 * m0 - m1
-    coef[:, 3] = 2.0 * (p0 - p1) + m0 + m1
-    out = np.zeros((intervals, 4, 3))
-    out[: coef.shape[0]] = coef
-    out[coef.shape[0] :, 0] = path[-1, [0, 1, 4]]
-    return out
+@njit(cache=True)
+def _power_form(path, row, h, coef):
+    """The Hermite cubics of ``path[row]``'s ``(x, y, phi)`` between neighbouring samples ``h``
+    apart, in power form over ``u in [0, 1]``, into ``coef[row]`` ``(intervals, 4, 3)``: the
+    values, ``h`` times the derivatives, and the two coefficients that meet the other end.
+    (No fast-math flag: the same numbers as the formulas in NumPy.)"""
+    for j in range(coef.shape[1]):
+        for d in range(3):
+            p0, p1 = path[row, j, _VALUE_COLUMNS[d]], path[row, j + 1, _VALUE_COLUMNS[d]]
+            m0 = h * path[row, j, _SLOPE_COLUMNS[d]]
+            m1 = h * path[row, j + 1, _SLOPE_COLUMNS[d]]
+            coef[row, j, 0, d] = p0
+            coef[row, j, 1, d] = m0
+            coef[row, j, 2, d] = 3.0 * (p1 - p0) - 2.0 * m0 - m1
+            coef[row, j, 3, d] = 2.0 * (p0 - p1) + m0 + m1

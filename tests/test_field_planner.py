@@ -293,3 +293,38 @@ def test_grading_matches_its_numpy_statement_bit_for_bit():
         assert np.all(chord[:-1] <= CHORD_RATIO * chord[1:] * (1 + 1e-12))
         graded += len(ours) > m
     assert graded > 300  # most random polylines need grading
+
+
+@pytest.mark.parametrize("points", [2, 3, 6])
+def test_spline_check_is_the_numpy_oracle(points):
+    # the planner's compiled check of a spline against scipy's natural spline over the index,
+    # sampled as spline_points documents it (ceil(1.5 chord / spacing), at least 8 per piece,
+    # then the end), the field's clearance, and the tangents at 16 steps per piece
+    from robotino_gym.field import planner
+
+    field = LLSFField()
+    rng = np.random.default_rng(points)
+    for _ in range(20):
+        wp = rng.uniform(0.3, 5.3, (points, 2))
+        n = points - 1
+        chord = np.linalg.norm(np.diff(wp, axis=0), axis=-1)
+        count = np.maximum(np.ceil(1.5 * chord / planner.SAMPLE_SPACING).astype(int), 8)
+        k = np.append(np.concatenate([i + np.arange(c) / c for i, c in enumerate(count)]), n)
+        piece = np.append(np.repeat(np.arange(n), count), n - 1)
+        spline = CubicSpline(np.arange(points), wp, bc_type="natural")
+        samples = wp[0] + k[:, None] * (wp[1] - wp[0]) if n == 1 else spline(k)
+        piece_of, ours = planner.spline_samples(wp)
+        assert np.array_equal(ours, samples) and np.array_equal(piece_of, piece)
+        d, index = field.clearance(samples)
+        bound = ROBOT_RADIUS + 0.1
+        faults = set(piece[d < bound - planner.GEOMETRY_TOLERANCE].tolist())
+        if n > 1:
+            k_tab = np.linspace(0.0, n, 16 * n + 1)
+            tangent = spline(k_tab, 1)
+            turn = np.sum(tangent[1:] * tangent[:-1], axis=-1)
+            speed = np.hypot(tangent[1:, 0], tangent[1:, 1])
+            bad = k_tab[1:][(turn <= 0.0) | (speed <= 0.0)]
+            faults |= set(np.minimum(bad.astype(int), n - 1).tolist())
+        got, least, nearest = planner._spline_faults(field, wp, bound)
+        assert got.tolist() == sorted(faults)
+        assert least == d.min() and nearest == field.obstacle_names[int(index[np.argmin(d)])]

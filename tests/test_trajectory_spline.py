@@ -525,3 +525,23 @@ def test_compiled_frame_is_the_numpy_formulas_bit_for_bit(reparam):
         assert np.array_equal(frame.tangent, r1)
         assert np.array_equal(frame.heading_rate, cross / (r1[:, 0] ** 2 + r1[:, 1] ** 2))
     assert np.array_equal(path.derivatives(s)[0], r)
+
+
+def test_compiled_slope_is_scipys_derivative_bit_for_bit():
+    # the planner's turn-back test takes the index spline's tangents from ppoly_slope
+    from numba import njit
+
+    @njit
+    def slopes(c, k, out):
+        for m in range(k.shape[0]):
+            p = min(int(k[m]), c.shape[1] - 1)
+            out[m, 0] = spline_module.ppoly_slope(c, p, 0, k[m] - p)
+            out[m, 1] = spline_module.ppoly_slope(c, p, 1, k[m] - p)
+
+    rng = np.random.default_rng(5)
+    wp = np.cumsum(rng.normal(0.0, 1.0, (8, 2)), axis=0)
+    spline = index_spline(wp)
+    k = np.concatenate([np.linspace(0.0, 7.0, 1001), np.arange(8.0)])
+    out = np.empty((k.size, 2))
+    slopes(np.ascontiguousarray(spline.c), k, out)
+    assert np.array_equal(out, spline(k, 1))

@@ -162,23 +162,28 @@ class _FieldQueries:
 
 
 @njit(cache=True, **CONTRACT)
+def nearest_obstacle(px, py, centers, half, cos, sin, side):
+    """The least of :meth:`LLSFField.distances` at ``(px, py)`` and its index (the first on a
+    tie, as ``argmin``): the rectangles ``centers``, ``half``, ``cos``, ``sin``, then the walls
+    of the field ``[0, side]^2``."""
+    best, k = np.inf, 0
+    for j in range(centers.shape[0]):
+        dist = box_distance(px, py, centers[j, 0], centers[j, 1], half[j, 0], half[j, 1],
+                            cos[j], sin[j])  # fmt: skip
+        if dist < best:
+            best, k = dist, j
+    walls = (py, side - px, side - py, px)  # WALL_NAMES' order
+    for j in range(4):
+        if walls[j] < best:
+            best, k = walls[j], centers.shape[0] + j
+    return best, k
+
+
+@njit(cache=True, **CONTRACT)
 def _nearest_rows(points, centers, half, cos, sin, side, d, index):
-    """The least of :meth:`LLSFField.distances` of each point and its index (the first on a
-    tie, as ``argmin``)."""
-    m = centers.shape[0]
+    """:func:`nearest_obstacle` of each point."""
     for n in range(points.shape[0]):
-        px, py = points[n, 0], points[n, 1]
-        best, k = np.inf, 0
-        for j in range(m):
-            dist = box_distance(px, py, centers[j, 0], centers[j, 1], half[j, 0], half[j, 1],
-                                cos[j], sin[j])  # fmt: skip
-            if dist < best:
-                best, k = dist, j
-        walls = (py, side - px, side - py, px)  # WALL_NAMES' order
-        for j in range(4):
-            if walls[j] < best:
-                best, k = walls[j], m + j
-        d[n], index[n] = best, k
+        d[n], index[n] = nearest_obstacle(points[n, 0], points[n, 1], centers, half, cos, sin, side)
 
 
 def _check_side(side: float) -> None:

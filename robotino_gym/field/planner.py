@@ -44,8 +44,8 @@ from scipy.sparse.csgraph import shortest_path
 
 from robotino_gym._jit import CONTRACT
 from robotino_gym.field.geometry import Boxes, Obstacle, segment_box_gap
-from robotino_gym.field.llsf import ROBOT_RADIUS, Field, LLSFField, Location
-from robotino_gym.trajectory.spline import natural_index_spline
+from robotino_gym.field.llsf import ROBOT_RADIUS, Field, LLSFField, Location, nearest_obstacle
+from robotino_gym.trajectory.spline import natural_index_spline, ppoly_slope, ppoly_value
 
 __all__ = ["ARC_SIDES", "PlannedPath", "Task", "plan", "random_task", "spline_points"]
 
@@ -258,15 +258,6 @@ def _shortest_polyline(
     return np.vstack((start, nodes[chain[::-1]], goal))
 
 
-def _index_samples(chord: NDArray[np.float64], spacing: float) -> tuple[NDArray, NDArray]:
-    """Sample parameters ``k`` over the index and the piece each belongs to."""
-    per_piece = np.maximum(np.ceil(1.5 * chord / spacing).astype(int), 8)
-    piece = np.repeat(np.arange(len(chord)), per_piece)
-    first = np.repeat(np.cumsum(per_piece) - per_piece, per_piece)
-    k = piece + (np.arange(per_piece.sum()) - first) / np.repeat(per_piece, per_piece)
-    return np.append(k, len(chord)), np.append(piece, len(chord) - 1)
-
-
 def spline_points(waypoints: ArrayLike, spacing: float = SAMPLE_SPACING) -> NDArray[np.float64]:
     """Dense samples of the natural cubic spline through ``waypoints`` over the index.
 
@@ -286,11 +277,41 @@ def spline_samples(
     and ``piece[i] + 1`` (the last sample, the end point, on the last piece), and ``points``
     ``(N, 2)`` [m].
     """
-    wp = np.asarray(waypoints, dtype=float)
-    k, piece = _index_samples(np.linalg.norm(np.diff(wp, axis=0), axis=-1), spacing)
-    if len(wp) == 2:
-        return piece, wp[0] + k[:, None] * (wp[1] - wp[0])
-    return piece, natural_index_spline(wp)(k)
+    wp = np.ascontiguousarray(waypoints, dtype=float)
+    return _sample_spline(wp, _index_coefficients(wp), spacing)
+
+
+def _index_coefficients(wp: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The natural index spline's PPoly coefficients ``(4, n, 2)`` through ``wp`` (unused for
+    two waypoints, a straight segment)."""
+    return natural_index_spline(wp).c if len(wp) > 2 else np.zeros((4, 1, 2))
+
+
+@njit(cache=True)
+def _sample_spline(wp, c, spacing):
+    """:func:`spline_samples` of the spline through ``wp`` with index-spline coefficients ``c``:
+    the points are PPoly's values bit for bit (no fast-math flag here)."""
+    n = wp.shape[0] - 1
+    counts = np.empty(n, dtype=np.intp)
+    for i in range(n):
+        dx, dy = wp[i + 1, 0] - wp[i, 0], wp[i + 1, 1] - wp[i, 1]
+        counts[i] = max(math.ceil(1.5 * math.sqrt(dx * dx + dy * dy) / spacing), 8)
+    total = counts.sum() + 1
+    piece, points = np.empty(total, dtype=np.intp), np.empty((total, 2))
+    m = 0
+    for i in range(n + 1):
+        for j in range(counts[i] if i < n else 1):  # then the end point, on the last piece
+            k = i + j / counts[i] if i < n else float(n)
+            piece[m] = min(i, n - 1)
+            if n == 1:
+                points[m, 0] = wp[0, 0] + k * (wp[1, 0] - wp[0, 0])
+                points[m, 1] = wp[0, 1] + k * (wp[1, 1] - wp[0, 1])
+            else:
+                p = min(int(k), n - 1)  # the piece on the unit breakpoints, as PPoly finds it
+                points[m, 0] = ppoly_value(c, p, 0, k - p)
+                points[m, 1] = ppoly_value(c, p, 1, k - p)
+            m += 1
+    return piece, points
 
 
 def _grade(wp: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -326,28 +347,45 @@ def _spline_faults(
 ) -> tuple[NDArray[np.intp], float, str]:
     """Pieces of the spline closer than ``bound`` to an obstacle or turning back; least distance.
 
-    The turn-back test is :class:`robotino_gym.trajectory.SplinePath`'s: the tangents at 16
-    steps per piece must not reverse (a negative dot product) or vanish.
+    The spline is sampled as :func:`spline_samples` does. The turn-back test is
+    :class:`robotino_gym.trajectory.SplinePath`'s: the tangents at 16 steps per piece must not
+    reverse (a negative dot product) or vanish.
     """
-    chord = np.linalg.norm(np.diff(wp, axis=0), axis=-1)
-    k, piece = _index_samples(chord, SAMPLE_SPACING)
-    n = len(chord)
-    if n == 1:
-        samples = wp[0] + k[:, None] * (wp[1] - wp[0])
-        reversed_ = np.zeros(0, dtype=np.intp)
-    else:
-        spline = natural_index_spline(wp)
-        samples = spline(k)
-        k_tab = np.linspace(0.0, n, 16 * n + 1)
-        tangent = spline(k_tab, 1)
-        turn = np.sum(tangent[1:] * tangent[:-1], axis=-1)
-        speed = np.hypot(tangent[1:, 0], tangent[1:, 1])
-        bad_k = k_tab[1:][(turn <= 0.0) | (speed <= 0.0)]
-        reversed_ = np.minimum(bad_k.astype(np.intp), n - 1)
-    d, index = field_.clearance(samples)
-    worst = int(np.argmin(d))
-    faults = np.unique(np.concatenate((piece[d < bound - GEOMETRY_TOLERANCE], reversed_)))
-    return faults, float(d[worst]), field_.obstacle_names[int(index[worst])]
+    wp = np.ascontiguousarray(wp, dtype=float)
+    b = field_.boxes
+    faulty = np.zeros(len(wp) - 1, dtype=np.bool_)
+    least, nearest = _scan_spline(
+        wp, _index_coefficients(wp), SAMPLE_SPACING, b.centers, b.half, b.cos, b.sin,
+        float(field_.side), bound - GEOMETRY_TOLERANCE, faulty,
+    )  # fmt: skip
+    return np.flatnonzero(faulty), least, field_.obstacle_names[nearest]
+
+
+@njit(cache=True)
+def _scan_spline(wp, c, spacing, centers, half, cos, sin, side, bound, faulty):
+    """:func:`_spline_faults` of the spline through ``wp`` with index-spline coefficients
+    ``c``: sets ``faulty`` per piece, returns the least distance of a sample to an obstacle and
+    the obstacle's index (as ``clearance``'s). The tangents are PPoly's derivative bit for bit
+    (no fast-math flag here)."""
+    piece, points = _sample_spline(wp, c, spacing)
+    least, nearest = np.inf, 0
+    for m in range(piece.shape[0]):
+        d, o = nearest_obstacle(points[m, 0], points[m, 1], centers, half, cos, sin, side)
+        if d < least:
+            least, nearest = d, o
+        if d < bound:
+            faulty[piece[m]] = True
+    n = wp.shape[0] - 1
+    if n > 1:  # tangents at k = m / 16: none may reverse against the one before, or vanish
+        px, py = 0.0, 0.0
+        for m in range(16 * n + 1):
+            k = m * (n / (16 * n)) if m < 16 * n else float(n)  # numpy.linspace(0, n, 16 n + 1)
+            p = min(int(k), n - 1)
+            tx, ty = ppoly_slope(c, p, 0, k - p), ppoly_slope(c, p, 1, k - p)
+            if m > 0 and (tx * px + ty * py <= 0.0 or math.hypot(tx, ty) <= 0.0):
+                faulty[min(int(k), n - 1)] = True
+            px, py = tx, ty
+    return least, nearest
 
 
 def _refine(

@@ -59,7 +59,9 @@ _TWO_PI = 2.0 * math.pi
 
 
 @njit(cache=True, inline="always")
-def _piece(breaks: NDArray, x: float) -> int:
+def ppoly_piece(breaks: NDArray, x: float) -> int:
+    """The piece ``i`` of ``x``: ``breaks[i] <= x < breaks[i + 1]``, the last from its end on,
+    the first before the start (PPoly's, extrapolating)."""
     lo, hi = 0, breaks.shape[0] - 2
     while lo < hi:
         mid = (lo + hi + 1) // 2
@@ -71,7 +73,7 @@ def _piece(breaks: NDArray, x: float) -> int:
 
 
 @njit(cache=True, inline="always")
-def _poly(c: NDArray, i: int, j: int, u: float) -> float:
+def ppoly_value(c: NDArray, i: int, j: int, u: float) -> float:
     """Column ``j`` of piece ``i`` of the cubic or quintic PPoly coefficients ``c`` ``(order,
     pieces, dims)`` at ``u = x - x_i``: PPoly's sum over the powers of ``u``, lowest first."""
     u2 = u * u
@@ -86,15 +88,22 @@ def _poly(c: NDArray, i: int, j: int, u: float) -> float:
     )  # fmt: skip
 
 
+@njit(cache=True, inline="always")
+def ppoly_slope(c: NDArray, i: int, j: int, u: float) -> float:
+    """The first derivative of column ``j`` of the cubic piece ``i`` at ``u``, as PPoly's
+    ``nu=1`` sums it: each power's coefficient times the power, then times its exponent."""
+    return 0.0 + c[2, i, j] * 1.0 * 1.0 + c[1, i, j] * u * 2.0 + c[0, i, j] * (u * u) * 3.0
+
+
 @njit(cache=True)
 def _ppoly_rows(breaks: NDArray, c: NDArray, x: NDArray, out: NDArray) -> None:
     """``out[n] = PPoly(c, breaks)(x[n])``, ``c`` ``(order, pieces, dims)``, ``out`` ``(N,
     dims)``."""
     for n in range(x.shape[0]):
-        i = _piece(breaks, x[n])
+        i = ppoly_piece(breaks, x[n])
         u = x[n] - breaks[i]
         for j in range(c.shape[2]):
-            out[n, j] = _poly(c, i, j, u)
+            out[n, j] = ppoly_value(c, i, j, u)
 
 
 @njit(cache=True)
@@ -104,12 +113,12 @@ def _native_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, out):
     for n in range(s.shape[0]):
         q = s[n]
         if exact:
-            i = _piece(k_breaks, q)
-            q = min(max(_poly(k_c, i, 0, q - k_breaks[i]), 0.0), k_max)
-        i = _piece(jet_breaks, q)
+            i = ppoly_piece(k_breaks, q)
+            q = min(max(ppoly_value(k_c, i, 0, q - k_breaks[i]), 0.0), k_max)
+        i = ppoly_piece(jet_breaks, q)
         u = q - jet_breaks[i]
         for j in range(6):
-            out[n, j] = _poly(jet_c, i, j, u)
+            out[n, j] = ppoly_value(jet_c, i, j, u)
 
 
 @njit(cache=True)
@@ -123,7 +132,7 @@ def _frame_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, s_tab, headin
         speed = math.sqrt(x1 * x1 + y1 * y1)
         cross = x1 * y2 - y1 * x2
         raw = math.atan2(y1, x1)
-        j = _piece(s_tab, s[n])
+        j = ppoly_piece(s_tab, s[n])
         slope = (heading_tab[j + 1] - heading_tab[j]) / (s_tab[j + 1] - s_tab[j])
         ref = slope * (s[n] - s_tab[j]) + heading_tab[j]
         out[n, 4] = raw + _TWO_PI * np.rint((ref - raw) / _TWO_PI)

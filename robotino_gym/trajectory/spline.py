@@ -143,6 +143,98 @@ def _frame_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, s_tab, headin
             out[n, 5] = cross / (x1 * x1 + y1 * y1)
 
 
+@njit(cache=True)
+def _gauss_speeds(jet_breaks, jet_c, k_tab, nodes, out):
+    """|r'(k)| at the Gauss-Legendre ``nodes`` (on [-1, 1]) of both halves of every table
+    step ``k_tab[i] .. k_tab[i + 1]``: ``out`` ``(steps, 2, nodes)``."""
+    for i in range(k_tab.shape[0] - 1):
+        quarter = 0.25 * (k_tab[i + 1] - k_tab[i])
+        for h in range(2):
+            centre = k_tab[i] + quarter * (1.0 + 2.0 * h)
+            for g in range(nodes.shape[0]):
+                k = centre + quarter * nodes[g]
+                p = ppoly_piece(jet_breaks, k)
+                x1 = ppoly_value(jet_c, p, 2, k - jet_breaks[p])
+                y1 = ppoly_value(jet_c, p, 3, k - jet_breaks[p])
+                out[i, h, g] = math.sqrt(x1 * x1 + y1 * y1)
+
+
+@njit(cache=True)
+def _inverse_table(jet_breaks, jet_c, k_tab, jet_tab, weighted, s_tab, k_c, error):
+    """The arc-length table and its inverse (:meth:`SplinePath._table`): ``s_tab`` from the
+    steps' quadrature sums ``weighted`` ``(steps, 2)`` (the Gauss weights applied to
+    :func:`_gauss_speeds`), the quintic Hermite k(s) through ``(s_tab, k_tab)`` with dk/ds =
+    1/|r'| and d2k/ds2 = -r'.r''/|r'|^4 into ``k_c`` ``(6, steps, 1)`` (PPoly's layout), and
+    each step's position error of k(s) at its middle into ``error``."""
+    steps = k_tab.shape[0] - 1
+    s_tab[0] = 0.0
+    for i in range(steps):
+        quarter = 0.25 * (k_tab[i + 1] - k_tab[i])
+        s_tab[i + 1] = s_tab[i] + (quarter * weighted[i, 0] + quarter * weighted[i, 1])
+    for i in range(steps):
+        h = s_tab[i + 1] - s_tab[i]
+        y0, y1 = k_tab[i], k_tab[i + 1]
+        m0, c0 = _inverse_slopes(jet_tab, i)
+        m1, c1 = _inverse_slopes(jet_tab, i + 1)
+        d0 = y1 - y0 - m0 * h - 0.5 * c0 * (h * h)  # what the cubic terms must add at s_i+1
+        d1 = (m1 - m0 - c0 * h) * h
+        d2 = (c1 - c0) * (h * h)
+        k_c[0, i, 0] = (6.0 * d0 - 3.0 * d1 + 0.5 * d2) / math.pow(h, 5.0)
+        k_c[1, i, 0] = (-15.0 * d0 + 7.0 * d1 - d2) / math.pow(h, 4.0)
+        k_c[2, i, 0] = (10.0 * d0 - 4.0 * d1 + 0.5 * d2) / math.pow(h, 3.0)
+        k_c[3, i, 0] = 0.5 * c0
+        k_c[4, i, 0] = m0
+        k_c[5, i, 0] = y0
+    for i in range(steps):  # k(s) at the step's middle in s against the middle in k
+        quarter = 0.25 * (k_tab[i + 1] - k_tab[i])
+        s_mid = s_tab[i] + quarter * weighted[i, 0]
+        p = ppoly_piece(s_tab, s_mid)
+        middle = k_tab[i] + 0.5 * (k_tab[i + 1] - k_tab[i])
+        miss = abs(ppoly_value(k_c, p, 0, s_mid - s_tab[p]) - middle)
+        q = ppoly_piece(jet_breaks, middle)
+        x1 = ppoly_value(jet_c, q, 2, middle - jet_breaks[q])
+        y1 = ppoly_value(jet_c, q, 3, middle - jet_breaks[q])
+        error[i] = miss * math.sqrt(x1 * x1 + y1 * y1)
+
+
+@njit(cache=True, inline="always")
+def _inverse_slopes(jet_tab, i):
+    """dk/ds and d2k/ds2 at table row ``i`` of the index spline's jet."""
+    x1, y1, x2, y2 = jet_tab[i, 2], jet_tab[i, 3], jet_tab[i, 4], jet_tab[i, 5]
+    speed = math.sqrt(x1 * x1 + y1 * y1)
+    return 1.0 / speed, -(x1 * x2 + y1 * y2) / math.pow(speed, 4.0)
+
+
+@njit(cache=True)
+def _first_cusp(tangents):
+    """Index of the first tangent that reverses against the one before or vanishes against
+    the path's typical speed, -1 if none (:meth:`SplinePath._check_cusps`)."""
+    top = 0.0
+    for i in range(tangents.shape[0]):
+        x, y = tangents[i, 0], tangents[i, 1]
+        top = max(top, math.sqrt(x * x + y * y))
+    for i in range(1, tangents.shape[0]):
+        x, y = tangents[i, 0], tangents[i, 1]
+        turn = x * tangents[i - 1, 0] + y * tangents[i - 1, 1]
+        if math.sqrt(x * x + y * y) <= 1e-9 * top or turn <= 0.0:
+            return i
+    return -1
+
+
+@njit(cache=True)
+def _heading_table(tangents, out):
+    """The tangents' directions, unwrapped along the table (each turn taken in (-pi, pi])."""
+    raw0 = math.atan2(tangents[0, 1], tangents[0, 0])
+    out[0], prev, total = raw0, raw0, 0.0
+    for i in range(1, tangents.shape[0]):
+        raw = math.atan2(tangents[i, 1], tangents[i, 0])
+        turn = raw - prev
+        turn -= _TWO_PI * np.rint(turn / _TWO_PI)
+        total = turn if i == 1 else total + turn
+        out[i] = raw0 + total
+        prev = raw
+
+
 def _at(poly: PPoly, x: ArrayLike) -> NDArray:
     """``poly(x)`` (:func:`_ppoly_rows`): shape ``x.shape`` plus the values' shape."""
     x = np.asarray(x, dtype=float)
@@ -180,26 +272,6 @@ def _jet(spline: PPoly) -> PPoly:
     first = np.stack([zero, 3.0 * c[0], 2.0 * c[1], c[2]])
     second = np.stack([zero, zero, 6.0 * c[0], 2.0 * c[1]])
     return PPoly.construct_fast(np.concatenate([c, first, second], axis=-1), spline.x)
-
-
-def _quintic_hermite(x: NDArray, y: NDArray, dy: NDArray, ddy: NDArray) -> PPoly:
-    """Piecewise quintic through (x, y) with the given first and second derivatives."""
-    h = np.diff(x)
-    y0, m0, c0 = y[:-1], dy[:-1], ddy[:-1]
-    d0 = y[1:] - y0 - m0 * h - 0.5 * c0 * h**2  # what the cubic terms must add at x1
-    d1 = (dy[1:] - m0 - c0 * h) * h
-    d2 = (ddy[1:] - c0) * h**2
-    c = np.stack(
-        [
-            (6.0 * d0 - 3.0 * d1 + 0.5 * d2) / h**5,
-            (-15.0 * d0 + 7.0 * d1 - d2) / h**4,
-            (10.0 * d0 - 4.0 * d1 + 0.5 * d2) / h**3,
-            0.5 * c0,
-            m0,
-            y0,
-        ]
-    )
-    return PPoly.construct_fast(c, x)
 
 
 def _validate_waypoints(waypoints: ArrayLike) -> NDArray:
@@ -334,7 +406,7 @@ class SplinePath:
         else:  # the turn-back test always on 16 steps per piece (the planner relies on that)
             k_cusp = np.linspace(0.0, n, n * _TABLE_STEPS + 1)
             self._check_cusps(_at(jet_k, k_cusp)[:, 2:4], k_cusp)
-        k_tab, is_base, s_tab, jet_tab, k_of_s = self._table(jet_k, base, jet_base)
+        k_tab, is_base, s_tab, jet_tab, k_c = self._table(jet_k, base, jet_base)
         s_base = s_tab[is_base]
         self._knots = s_base[::steps].copy()
         self._knots.setflags(write=False)
@@ -344,7 +416,7 @@ class SplinePath:
         # "exact" behind k(s)
         self._k_max = float(n)
         if reparam == "exact":
-            self._k_breaks, self._k_c = k_of_s.x, k_of_s.c.reshape(6, -1, 1)
+            self._k_breaks, self._k_c = s_tab, k_c
             self._jet_breaks, self._jet_c = jet_k.x, jet_k.c
             tangent_tab = jet_tab[:, 2:4]
         else:
@@ -361,63 +433,55 @@ class SplinePath:
         # unwrapped heading table: makes heading(s) continuous in s for any query shape
         s_tab.setflags(write=False)
         self._s_tab = s_tab
-        raw = np.arctan2(tangent_tab[:, 1], tangent_tab[:, 0])
-        turn = np.diff(raw)
-        turn -= (2.0 * np.pi) * np.round(turn / (2.0 * np.pi))
-        self._heading_tab = np.concatenate([raw[:1], raw[0] + np.cumsum(turn)])
+        self._heading_tab = np.empty(s_tab.size)
+        _heading_table(np.ascontiguousarray(tangent_tab), self._heading_tab)
 
     @staticmethod
     def _table(
         jet_k: PPoly, k_tab: NDArray, jet_tab: NDArray
-    ) -> tuple[NDArray, NDArray, NDArray, NDArray, PPoly]:
+    ) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
         """Arc-length table s(k) by quadrature (3.34) and its inverse k(s), refined as needed.
 
         k(s) is the quintic Hermite interpolant through the table with the exact derivatives
         dk/ds = 1/|r'| and d2k/ds2 = -r'.r''/|r'|^4. Each step is checked at its middle, where
         s is known by quadrature too; steps whose position error exceeds `_TABLE_TOL` (near
         tight turns, where |r'(k)| dips) are split in four, up to `_REFINE_LEVELS` times.
-        Returns k, a mask of the original nodes, s, the index-spline jet at k and k(s).
+        Returns k, a mask of the original nodes, s, the index-spline jet at k and k(s)'s PPoly
+        coefficients ``(6, steps, 1)`` over s.
         """
         is_base = np.ones(k_tab.size, dtype=bool)
+        jet_c = np.ascontiguousarray(jet_k.c)
         for level in range(_REFINE_LEVELS + 1):
-            step = np.diff(k_tab)
-            quarter = 0.25 * step
-            centres = k_tab[:-1, None] + quarter[:, None] * np.array([1.0, 3.0])
-            nodes = centres[..., None] + quarter[:, None, None] * _GAUSS_NODES
-            halves = quarter[:, None] * (_norm(_at(jet_k, nodes)[..., 2:4]) @ _GAUSS_WEIGHTS)
-            s_tab = np.concatenate([[0.0], np.cumsum(halves.sum(axis=1))])
-            r1, r2 = jet_tab[:, 2:4], jet_tab[:, 4:6]
-            speed = _norm(r1)
-            k_of_s = _quintic_hermite(s_tab, k_tab, 1.0 / speed, -_dot(r1, r2) / speed**4)
+            speeds = np.empty((k_tab.size - 1, 2, _GAUSS_NODES.size))
+            _gauss_speeds(jet_k.x, jet_c, k_tab, _GAUSS_NODES, speeds)
+            weighted = speeds @ _GAUSS_WEIGHTS  # NumPy's dot product of the weights
+            s_tab, k_c = np.empty(k_tab.size), np.empty((6, k_tab.size - 1, 1))
+            error = np.empty(k_tab.size - 1)
+            _inverse_table(jet_k.x, jet_c, k_tab, jet_tab, weighted, s_tab, k_c, error)
             if level == _REFINE_LEVELS:
                 break
-            middle = k_tab[:-1] + 0.5 * step
-            miss = np.abs(_at(k_of_s, s_tab[:-1] + halves[:, 0]) - middle)
-            bad = np.flatnonzero(miss * _norm(_at(jet_k, middle)[:, 2:4]) > _TABLE_TOL)
+            bad = np.flatnonzero(error > _TABLE_TOL)
             if not bad.size:
                 break
+            step = np.diff(k_tab)
             new = (k_tab[bad, None] + step[bad, None] * np.array([0.25, 0.5, 0.75])).ravel()
             order = np.argsort(np.concatenate([k_tab, new]), kind="stable")
             k_tab = np.concatenate([k_tab, new])[order]
             is_base = np.concatenate([is_base, np.zeros(new.size, dtype=bool)])[order]
             jet_tab = _at(jet_k, k_tab)
-        return k_tab, is_base, s_tab, jet_tab, k_of_s
+        return k_tab, is_base, s_tab, jet_tab, k_c
 
     @staticmethod
     def _check_cusps(tangents: NDArray, k_tab: NDArray) -> None:
-        """Reject paths that stop and reverse: their heading is undefined there."""
-        speed = _norm(tangents)
-        turn = np.sum(tangents[1:] * tangents[:-1], axis=-1)
-        # a stop: the speed vanishes against the path's typical speed (a sample that lands
-        # exactly on the turning point has a tiny but non-zero speed and a positive dot product)
-        stopped = speed[1:] <= 1e-9 * float(np.max(speed))
-        bad = np.flatnonzero(stopped | (turn <= 0.0))
-        if bad.size:
-            k = float(k_tab[bad[0] + 1])
+        """Reject paths that stop and reverse: their heading is undefined there. (A stop: the
+        speed vanishes against the path's typical speed; a sample that lands exactly on the
+        turning point has a tiny but non-zero speed and a positive dot product.)"""
+        bad = _first_cusp(np.ascontiguousarray(tangents))
+        if bad >= 0:
             raise ValueError(
                 f"waypoints give a spline that stops and reverses (a cusp) near waypoint index "
-                f"k = {k:.2f}; its heading is undefined there. Space the waypoints so that the "
-                "path does not turn back on itself"
+                f"k = {float(k_tab[bad]):.2f}; its heading is undefined there. Space the "
+                "waypoints so that the path does not turn back on itself"
             )
 
     # ---------------------------------------------------------------------------- properties

@@ -59,10 +59,15 @@ _TWO_PI = 2.0 * math.pi
 
 
 @njit(cache=True, inline="always")
-def ppoly_piece(breaks: NDArray, x: float) -> int:
+def ppoly_piece(breaks: NDArray, x: float, hint: int) -> int:
     """The piece ``i`` of ``x``: ``breaks[i] <= x < breaks[i + 1]``, the last from its end on,
-    the first before the start (PPoly's, extrapolating)."""
-    lo, hi = 0, breaks.shape[0] - 2
+    the first before the start (PPoly's, extrapolating). ``hint`` (a piece) is tried first,
+    then the one after it: the piece of the previous query, for queries in ascending order."""
+    last = breaks.shape[0] - 2
+    for i in (hint, hint + 1):
+        if 0 <= i <= last and (i == 0 or breaks[i] <= x) and (i == last or x < breaks[i + 1]):
+            return i
+    lo, hi = 0, last
     while lo < hi:
         mid = (lo + hi + 1) // 2
         if breaks[mid] <= x:
@@ -99,8 +104,9 @@ def ppoly_slope(c: NDArray, i: int, j: int, u: float) -> float:
 def _ppoly_rows(breaks: NDArray, c: NDArray, x: NDArray, out: NDArray) -> None:
     """``out[n] = PPoly(c, breaks)(x[n])``, ``c`` ``(order, pieces, dims)``, ``out`` ``(N,
     dims)``."""
+    i = 0
     for n in range(x.shape[0]):
-        i = ppoly_piece(breaks, x[n])
+        i = ppoly_piece(breaks, x[n], i)
         u = x[n] - breaks[i]
         for j in range(c.shape[2]):
             out[n, j] = ppoly_value(c, i, j, u)
@@ -110,15 +116,16 @@ def _ppoly_rows(breaks: NDArray, c: NDArray, x: NDArray, out: NDArray) -> None:
 def _native_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, out):
     """``out[n]``: r, r', r'' w.r.t. the spline's own parameter at arc length ``s[n]`` (in [0,
     length]): at k = k(s) clamped to [0, k_max] for ``exact``, else at s; ``out`` ``(N, 6)``."""
+    i, p = 0, 0
     for n in range(s.shape[0]):
         q = s[n]
         if exact:
-            i = ppoly_piece(k_breaks, q)
+            i = ppoly_piece(k_breaks, q, i)
             q = min(max(ppoly_value(k_c, i, 0, q - k_breaks[i]), 0.0), k_max)
-        i = ppoly_piece(jet_breaks, q)
-        u = q - jet_breaks[i]
+        p = ppoly_piece(jet_breaks, q, p)
+        u = q - jet_breaks[p]
         for j in range(6):
-            out[n, j] = ppoly_value(jet_c, i, j, u)
+            out[n, j] = ppoly_value(jet_c, p, j, u)
 
 
 @njit(cache=True)
@@ -127,12 +134,13 @@ def _frame_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, s_tab, headin
     heading and its rate d(heading)/ds (:meth:`SplinePath.frame`). The heading is the
     tangent's direction, taken to the turn nearest the unwrapped heading table's at ``s``."""
     _native_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, out)
+    j = 0
     for n in range(s.shape[0]):
         x1, y1, x2, y2 = out[n, 2], out[n, 3], out[n, 4], out[n, 5]
         speed = math.sqrt(x1 * x1 + y1 * y1)
         cross = x1 * y2 - y1 * x2
         raw = math.atan2(y1, x1)
-        j = ppoly_piece(s_tab, s[n])
+        j = ppoly_piece(s_tab, s[n], j)
         slope = (heading_tab[j + 1] - heading_tab[j]) / (s_tab[j + 1] - s_tab[j])
         ref = slope * (s[n] - s_tab[j]) + heading_tab[j]
         out[n, 4] = raw + _TWO_PI * np.rint((ref - raw) / _TWO_PI)
@@ -147,13 +155,14 @@ def _frame_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, s_tab, headin
 def _gauss_speeds(jet_breaks, jet_c, k_tab, nodes, out):
     """|r'(k)| at the Gauss-Legendre ``nodes`` (on [-1, 1]) of both halves of every table
     step ``k_tab[i] .. k_tab[i + 1]``: ``out`` ``(steps, 2, nodes)``."""
+    p = 0
     for i in range(k_tab.shape[0] - 1):
         quarter = 0.25 * (k_tab[i + 1] - k_tab[i])
         for h in range(2):
             centre = k_tab[i] + quarter * (1.0 + 2.0 * h)
             for g in range(nodes.shape[0]):
                 k = centre + quarter * nodes[g]
-                p = ppoly_piece(jet_breaks, k)
+                p = ppoly_piece(jet_breaks, k, p)
                 x1 = ppoly_value(jet_c, p, 2, k - jet_breaks[p])
                 y1 = ppoly_value(jet_c, p, 3, k - jet_breaks[p])
                 out[i, h, g] = math.sqrt(x1 * x1 + y1 * y1)
@@ -185,13 +194,14 @@ def _inverse_table(jet_breaks, jet_c, k_tab, jet_tab, weighted, s_tab, k_c, erro
         k_c[3, i, 0] = 0.5 * c0
         k_c[4, i, 0] = m0
         k_c[5, i, 0] = y0
+    p, q = 0, 0
     for i in range(steps):  # k(s) at the step's middle in s against the middle in k
         quarter = 0.25 * (k_tab[i + 1] - k_tab[i])
         s_mid = s_tab[i] + quarter * weighted[i, 0]
-        p = ppoly_piece(s_tab, s_mid)
+        p = ppoly_piece(s_tab, s_mid, p)
         middle = k_tab[i] + 0.5 * (k_tab[i + 1] - k_tab[i])
         miss = abs(ppoly_value(k_c, p, 0, s_mid - s_tab[p]) - middle)
-        q = ppoly_piece(jet_breaks, middle)
+        q = ppoly_piece(jet_breaks, middle, q)
         x1 = ppoly_value(jet_c, q, 2, middle - jet_breaks[q])
         y1 = ppoly_value(jet_c, q, 3, middle - jet_breaks[q])
         error[i] = miss * math.sqrt(x1 * x1 + y1 * y1)

@@ -328,3 +328,20 @@ def test_spline_check_is_the_numpy_oracle(points):
         got, least, nearest = planner._spline_faults(field, wp, bound)
         assert got.tolist() == sorted(faults)
         assert least == d.min() and nearest == field.obstacle_names[int(index[np.argmin(d)])]
+
+
+@pytest.mark.parametrize(
+    ("waypoints", "spacing", "match"),
+    [
+        ([[1.0, 1.0]], 0.01, "shape"),
+        ([[1.0, 1.0, 0.0], [2.0, 1.0, 0.0]], 0.01, "shape"),
+        ([[1.0, 1.0], [np.nan, 1.0]], 0.01, "finite"),
+        ([[1.0, 1.0], [2.0, 1.0]], 0.0, "spacing"),
+        ([[1.0, 1.0], [2.0, 1.0]], np.nan, "spacing"),
+    ],
+)
+def test_spline_points_rejects_bad_input(waypoints, spacing, match):
+    from robotino_gym.field import spline_points
+
+    with pytest.raises(ValueError, match=match):
+        spline_points(waypoints, spacing)

@@ -86,23 +86,24 @@ def test_sinoid_kernel_is_the_numpy_closed_forms_bit_for_bit(length):
     t_v, w = t_e - t_b, 2.0 * np.pi / t_b
     t = np.concatenate([np.linspace(-0.5, t_e + 0.5, 1001), [0.0, t_b, t_v, t_e]])
     tc = np.minimum(np.maximum(t, 0.0), t_e)
-    acc = a * (0.25 * tc**2 + t_b**2 / (8.0 * np.pi**2) * (np.cos(w * tc) - 1.0))
+    cos, sin = np.vectorize(math.cos), np.vectorize(math.sin)  # libm's, as the kernel's
+    acc = a * (0.25 * tc**2 + t_b**2 / (8.0 * np.pi**2) * (cos(w * tc) - 1.0))
     cruise = v * (tc - t_b) + 0.25 * a * t_b**2
     brake = (0.5 * a) * (
         t_e * (tc + t_b)
         - 0.5 * (tc**2 + t_e**2 + 2.0 * t_b**2)
-        + t_b**2 / (4.0 * np.pi**2) * (1.0 - np.cos(w * (tc - t_v)))
+        + t_b**2 / (4.0 * np.pi**2) * (1.0 - cos(w * (tc - t_v)))
     )
     s = np.where(tc <= t_b, acc, np.where(tc <= t_v, cruise, brake))
     assert np.array_equal(p.s(t), np.where(tc >= t_e, length, s))
 
     def ramp(x):
-        return a * (0.5 * x - t_b / (4.0 * np.pi) * np.sin(w * x))
+        return a * (0.5 * x - t_b / (4.0 * np.pi) * sin(w * x))
 
     speed = np.where(tc <= t_b, ramp(tc), np.where(tc <= t_v, v, v - ramp(tc - t_v)))
     assert np.array_equal(p.v(t), np.where(tc >= t_e, 0.0, speed))
-    pulse = a * np.sin(np.pi / t_b * tc) ** 2
-    braking = -a * np.sin(np.pi / t_b * (tc - t_v)) ** 2
+    pulse = a * sin(np.pi / t_b * tc) ** 2
+    braking = -a * sin(np.pi / t_b * (tc - t_v)) ** 2
     accel = np.where(tc <= t_b, pulse, np.where(tc <= t_v, 0.0, braking))
     assert np.array_equal(p.a(t), np.where(tc >= t_e, 0.0, accel))
     assert p.s(t.reshape(5, -1)).shape == (5, 201) and p.v(1.0).shape == ()

@@ -2,6 +2,7 @@
 finite differences, brute-force nearest points, and the thesis' figure 3.5."""
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -44,6 +45,10 @@ SPEED_RANGE = {
     "around_m9": ((0.812, 1.179), (0.901, 1.087), (0.965, 1.031)),
     "insertion_to_delivery": ((0.679, 1.289), (0.814, 1.173), (0.924, 1.069)),
 }
+
+
+# libm's atan2 and pow, which the kernels call: NumPy's own may differ by an ulp on some CPUs
+ATAN2, POW = np.vectorize(math.atan2), np.vectorize(math.pow)
 
 
 def index_spline(wp):
@@ -512,7 +517,7 @@ def test_compiled_frame_is_the_numpy_formulas_bit_for_bit(reparam):
     r, r1, r2 = jet[:, 0:2], jet[:, 2:4], jet[:, 4:6]
     speed = np.sqrt(r1[:, 0] ** 2 + r1[:, 1] ** 2)
     cross = r1[:, 0] * r2[:, 1] - r1[:, 1] * r2[:, 0]
-    raw = np.arctan2(r1[:, 1], r1[:, 0])
+    raw = ATAN2(r1[:, 1], r1[:, 0])
     ref = np.interp(s, path.arc_table, path._heading_tab)
     frame = path.frame(s)
     assert np.array_equal(frame.position, r)
@@ -520,7 +525,7 @@ def test_compiled_frame_is_the_numpy_formulas_bit_for_bit(reparam):
     assert frame.heading[-1] - frame.heading[0] > 3.0 * np.pi  # unwrapped over the two loops
     if reparam == "exact":
         assert np.array_equal(frame.tangent, r1 / speed[:, None])
-        assert np.array_equal(frame.heading_rate, cross / speed**3)
+        assert np.array_equal(frame.heading_rate, cross / POW(speed, 3.0))
     else:
         assert np.array_equal(frame.tangent, r1)
         assert np.array_equal(frame.heading_rate, cross / (r1[:, 0] ** 2 + r1[:, 1] ** 2))
@@ -545,3 +550,71 @@ def test_compiled_slope_is_scipys_derivative_bit_for_bit():
     out = np.empty((k.size, 2))
     slopes(np.ascontiguousarray(spline.c), k, out)
     assert np.array_equal(out, spline(k, 1))
+
+
+@pytest.mark.parametrize(
+    "waypoints",
+    [
+        [[0.0, 0.0], [1.0, 0.0], [1.2, 0.3], [0.9, 0.5], [2.0, 0.6]],
+        [[0.0, 0.0], [3.0, 0.0], [3.05, 0.1], [3.0, 0.2], [0.0, 0.3]],  # refined at its tight turn
+        [[0.0, 0.0], [1.0, 0.4], [1.2, 1.5], [0.3, 2.0]],
+    ],
+)
+def test_arc_length_table_is_the_numpy_algorithm_bit_for_bit(waypoints):
+    # the table's kernels against the algorithm in NumPy and scipy's PPoly: Gauss-Legendre
+    # quadrature per half step, the quintic Hermite k(s), steps whose k(s) misses its middle by
+    # more than 1e-7 m split in four, and the unwrapped heading of the tangents
+    wp = np.array(waypoints)
+    n = len(wp) - 1
+    jet = spline_module._jet(natural_index_spline(wp))
+    nodes, weights = np.polynomial.legendre.leggauss(5)
+    k_tab = np.linspace(0.0, n, 16 * n + 1)
+    jet_tab = jet(k_tab)
+    for level in range(7):
+        step = np.diff(k_tab)
+        quarter = 0.25 * step
+        centres = k_tab[:-1, None] + quarter[:, None] * np.array([1.0, 3.0])
+        r1 = jet(centres[..., None] + quarter[:, None, None] * nodes)[..., 2:4]
+        halves = quarter[:, None] * (np.sqrt(r1[..., 0] ** 2 + r1[..., 1] ** 2) @ weights)
+        s_tab = np.concatenate([[0.0], np.cumsum(halves.sum(axis=1))])
+        t1, t2 = jet_tab[:, 2:4], jet_tab[:, 4:6]
+        speed = np.sqrt(t1[:, 0] ** 2 + t1[:, 1] ** 2)
+        dk = 1.0 / speed
+        ddk = -(t1[:, 0] * t2[:, 0] + t1[:, 1] * t2[:, 1]) / POW(speed, 4.0)
+        h = np.diff(s_tab)
+        d0 = k_tab[1:] - k_tab[:-1] - dk[:-1] * h - 0.5 * ddk[:-1] * h**2
+        d1 = (dk[1:] - dk[:-1] - ddk[:-1] * h) * h
+        d2 = (ddk[1:] - ddk[:-1]) * h**2
+        c = np.stack([
+            (6.0 * d0 - 3.0 * d1 + 0.5 * d2) / POW(h, 5.0),
+            (-15.0 * d0 + 7.0 * d1 - d2) / POW(h, 4.0),
+            (10.0 * d0 - 4.0 * d1 + 0.5 * d2) / POW(h, 3.0),
+            0.5 * ddk[:-1], dk[:-1], k_tab[:-1],
+        ])  # fmt: skip
+        k_of_s = PPoly(c, s_tab)
+        if level == 6:
+            break
+        middle = k_tab[:-1] + 0.5 * step
+        r1 = jet(middle)[:, 2:4]
+        miss = np.abs(k_of_s(s_tab[:-1] + halves[:, 0]) - middle)
+        bad = np.flatnonzero(miss * np.sqrt(r1[:, 0] ** 2 + r1[:, 1] ** 2) > 1e-7)
+        if not bad.size:
+            break
+        new = (k_tab[bad, None] + step[bad, None] * np.array([0.25, 0.5, 0.75])).ravel()
+        k_tab = np.sort(np.concatenate([k_tab, new]), kind="stable")
+        jet_tab = jet(k_tab)
+    path = SplinePath(wp)
+    assert np.array_equal(path.arc_table, s_tab) and path.length == s_tab[-1]
+    assert np.array_equal(path._k_c[..., 0], c)
+    raw = ATAN2(jet_tab[:, 3], jet_tab[:, 2])
+    turn = np.diff(raw)
+    turn -= (2.0 * np.pi) * np.round(turn / (2.0 * np.pi))
+    assert np.array_equal(path._heading_tab, np.concatenate([raw[:1], raw[0] + np.cumsum(turn)]))
+
+
+def test_scalar_queries_give_scalars():
+    path = SplinePath(np.array(EXAMPLES["lane_change"]))
+    for value in (path.heading(0.3), path.heading_rate(0.3), path.curvature(0.3)):
+        assert isinstance(value, np.floating)
+    frame = path.frame(0.3)
+    assert isinstance(frame.heading, np.floating) and frame.position.shape == (2,)

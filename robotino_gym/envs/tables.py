@@ -257,7 +257,7 @@ def _collide_rows(boxes, meta, rows, points, deviation, radius, out):
             out[i] = kernels.collides(boxes, r, side, points[i, 0], points[i, 1], radius)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _power_form(path, row, h, coef):
     """The Hermite cubics of ``path[row]``'s ``(x, y, phi)`` between neighbouring samples ``h``
     apart, in power form over ``u in [0, 1]``, into ``coef[row]`` ``(intervals, 4, 3)``: the

@@ -162,7 +162,7 @@ class _FieldQueries:
 
 
 @njit(cache=True, **CONTRACT)
-def nearest_obstacle(px, py, centers, half, cos, sin, side):
+def nearest_surface(px, py, centers, half, cos, sin, side):
     """The least of :meth:`LLSFField.distances` at ``(px, py)`` and its index (the first on a
     tie, as ``argmin``): the rectangles ``centers``, ``half``, ``cos``, ``sin``, then the walls
     of the field ``[0, side]^2``."""
@@ -181,9 +181,9 @@ def nearest_obstacle(px, py, centers, half, cos, sin, side):
 
 @njit(cache=True, **CONTRACT)
 def _nearest_rows(points, centers, half, cos, sin, side, d, index):
-    """:func:`nearest_obstacle` of each point."""
+    """:func:`nearest_surface` of each point."""
     for n in range(points.shape[0]):
-        d[n], index[n] = nearest_obstacle(points[n, 0], points[n, 1], centers, half, cos, sin, side)
+        d[n], index[n] = nearest_surface(points[n, 0], points[n, 1], centers, half, cos, sin, side)
 
 
 def _check_side(side: float) -> None:

@@ -44,7 +44,7 @@ from scipy.sparse.csgraph import shortest_path
 
 from robotino_gym._jit import CONTRACT
 from robotino_gym.field.geometry import Boxes, Obstacle, segment_box_gap
-from robotino_gym.field.llsf import ROBOT_RADIUS, Field, LLSFField, Location, nearest_obstacle
+from robotino_gym.field.llsf import ROBOT_RADIUS, Field, LLSFField, Location, nearest_surface
 from robotino_gym.trajectory.spline import natural_index_spline, ppoly_slope, ppoly_value
 
 __all__ = ["ARC_SIDES", "PlannedPath", "Task", "plan", "random_task", "spline_points"]
@@ -277,8 +277,19 @@ def spline_samples(
     and ``piece[i] + 1`` (the last sample, the end point, on the last piece), and ``points``
     ``(N, 2)`` [m].
     """
-    wp = np.ascontiguousarray(waypoints, dtype=float)
-    return _sample_spline(wp, _index_coefficients(wp), spacing)
+    wp = np.asarray(waypoints, dtype=float)
+    if wp.ndim != 2 or wp.shape[0] < 2 or wp.shape[1] != 2 or not np.isfinite(wp).all():
+        raise ValueError(
+            f"waypoints must be finite with shape (n, 2), n >= 2, got shape {wp.shape}"
+        )
+    if isinstance(spacing, bool) or not (
+        isinstance(spacing, (int, float, np.integer, np.floating))
+        and math.isfinite(spacing)
+        and spacing > 0.0
+    ):
+        raise ValueError(f"spacing must be a finite length > 0 m, got {spacing!r}")
+    wp = np.ascontiguousarray(wp)
+    return _sample_spline(wp, _index_coefficients(wp), float(spacing))
 
 
 def _index_coefficients(wp: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -287,7 +298,7 @@ def _index_coefficients(wp: NDArray[np.float64]) -> NDArray[np.float64]:
     return natural_index_spline(wp).c if len(wp) > 2 else np.zeros((4, 1, 2))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sample_spline(wp, c, spacing):
     """:func:`spline_samples` of the spline through ``wp`` with index-spline coefficients ``c``:
     the points are PPoly's values bit for bit (no fast-math flag here)."""
@@ -347,9 +358,10 @@ def _spline_faults(
 ) -> tuple[NDArray[np.intp], float, str]:
     """Pieces of the spline closer than ``bound`` to an obstacle or turning back; least distance.
 
-    The spline is sampled as :func:`spline_samples` does. The turn-back test is
-    :class:`robotino_gym.trajectory.SplinePath`'s: the tangents at 16 steps per piece must not
-    reverse (a negative dot product) or vanish.
+    The spline is sampled as :func:`spline_samples` does. The turn-back test samples the
+    tangents where :class:`robotino_gym.trajectory.SplinePath`'s does, at 16 steps per piece:
+    none may reverse against the one before (a dot product <= 0) or vanish (SplinePath also
+    rejects a speed below 1e-9 of the largest).
     """
     wp = np.ascontiguousarray(wp, dtype=float)
     b = field_.boxes
@@ -361,7 +373,7 @@ def _spline_faults(
     return np.flatnonzero(faulty), least, field_.obstacle_names[nearest]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _scan_spline(wp, c, spacing, centers, half, cos, sin, side, bound, faulty):
     """:func:`_spline_faults` of the spline through ``wp`` with index-spline coefficients
     ``c``: sets ``faulty`` per piece, returns the least distance of a sample to an obstacle and
@@ -370,7 +382,7 @@ def _scan_spline(wp, c, spacing, centers, half, cos, sin, side, bound, faulty):
     piece, points = _sample_spline(wp, c, spacing)
     least, nearest = np.inf, 0
     for m in range(piece.shape[0]):
-        d, o = nearest_obstacle(points[m, 0], points[m, 1], centers, half, cos, sin, side)
+        d, o = nearest_surface(points[m, 0], points[m, 1], centers, half, cos, sin, side)
         if d < least:
             least, nearest = d, o
         if d < bound:
@@ -379,11 +391,11 @@ def _scan_spline(wp, c, spacing, centers, half, cos, sin, side, bound, faulty):
     if n > 1:  # tangents at k = m / 16: none may reverse against the one before, or vanish
         px, py = 0.0, 0.0
         for m in range(16 * n + 1):
-            k = m * (n / (16 * n)) if m < 16 * n else float(n)  # numpy.linspace(0, n, 16 n + 1)
+            k = m * 0.0625 if m < 16 * n else float(n)  # numpy.linspace(0, n, 16 n + 1)
             p = min(int(k), n - 1)
             tx, ty = ppoly_slope(c, p, 0, k - p), ppoly_slope(c, p, 1, k - p)
             if m > 0 and (tx * px + ty * py <= 0.0 or math.hypot(tx, ty) <= 0.0):
-                faulty[min(int(k), n - 1)] = True
+                faulty[p] = True
             px, py = tx, ty
     return least, nearest
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from numba import njit
@@ -164,73 +164,95 @@ class SinoidProfile:
         """t_e = s_e / v + t_b [s] (3.39)."""
         return self.length / self.v_peak + self.accel_time
 
-    def _at(self, t: ArrayLike, which: int) -> NDArray:
-        """s (``which`` 0), v (1) or a (2) at ``t`` (:func:`_sinoid_rows`)."""
+    def _evaluate(self, t: ArrayLike, which: int) -> NDArray:
+        """s (``which`` :data:`_S`), v (:data:`_V`) or a (:data:`_A`) at ``t``
+        (:func:`_sinoid_rows`)."""
         t = _times(t)
         t_b, t_e, a, v = self.accel_time, self.duration, self.a_max, self.v_peak
-        # the closed forms' constant factors, grouped as the formulas below write them
-        constants = (
-            self.length, a, v, t_b, t_e, t_e - t_b, 2.0 * np.pi / t_b, np.pi / t_b,
-            t_b**2 / (8.0 * np.pi**2), 0.25 * a * t_b**2, t_e**2, 2.0 * t_b**2,
-            t_b**2 / (4.0 * np.pi**2), t_b / (4.0 * np.pi),
+        # the closed forms' factors, grouped as the formulas in _sinoid_rows use them
+        constants = _SinoidConstants(
+            length=self.length, a=a, v=v, t_b=t_b, t_e=t_e, t_v=t_e - t_b,
+            w=2.0 * np.pi / t_b, w_half=np.pi / t_b, acc_c=t_b**2 / (8.0 * np.pi**2),
+            cruise_c=0.25 * a * t_b**2, t_e2=t_e**2, t_b2x2=2.0 * t_b**2,
+            brake_c=t_b**2 / (4.0 * np.pi**2), ramp_c=t_b / (4.0 * np.pi),
         )  # fmt: skip
         out = np.empty(t.shape)
-        _sinoid_rows(np.ascontiguousarray(t.reshape(-1)), which, *constants, out.reshape(-1))
+        _sinoid_rows(np.ascontiguousarray(t.reshape(-1)), which, constants, out.reshape(-1))
         return out
 
     def s(self, t: ArrayLike) -> NDArray:
         """Arc length s(t) [m]."""
-        return self._at(t, 0)
+        return self._evaluate(t, _S)
 
     def v(self, t: ArrayLike) -> NDArray:
         """Speed s_dot(t) [m/s]."""
-        return self._at(t, 1)
+        return self._evaluate(t, _V)
 
     def a(self, t: ArrayLike) -> NDArray:
         """Acceleration s_ddot(t) [m/s^2]."""
-        return self._at(t, 2)
+        return self._evaluate(t, _A)
 
 
-@njit(cache=True)
-def _sinoid_rows(
-    t, which, length, a, v, t_b, t_e, t_v, w, w_half, acc_c, cruise_c, t_e2, t_b2x2, brake_c,
-    ramp_c, out,
-):  # fmt: skip
-    """s (``which`` 0), v (1) or a (2) of :class:`SinoidProfile` at the times ``t``, clamped to
-    [0, t_e]: acceleration until t_b, cruise until t_v = t_e - t_b, braking until t_e, then rest
-    at the goal (3.40-3.48). ``w`` is 2 pi / t_b, ``w_half`` pi / t_b; the other constants are
-    the formulas' factors that depend on the profile only."""
+_S, _V, _A = 0, 1, 2  # what _sinoid_rows evaluates
+
+
+class _SinoidConstants(NamedTuple):
+    """The factors of :class:`SinoidProfile`'s closed forms that depend on the profile only
+    (computed in Python, as the NumPy formulas did: ``t_b**2`` is ``pow``, not ``t_b * t_b``)."""
+
+    length: float
+    a: float
+    v: float
+    t_b: float
+    t_e: float
+    t_v: float  # t_e - t_b, the start of the braking
+    w: float  # 2 pi / t_b
+    w_half: float  # pi / t_b
+    acc_c: float  # t_b^2 / (8 pi^2)
+    cruise_c: float  # a t_b^2 / 4 = s(t_b)
+    t_e2: float  # t_e^2
+    t_b2x2: float  # 2 t_b^2
+    brake_c: float  # t_b^2 / (4 pi^2)
+    ramp_c: float  # t_b / (4 pi)
+
+
+@njit(cache=True, error_model="numpy")
+def _sinoid_rows(t, which, k, out):
+    """s (``which`` :data:`_S`), v (:data:`_V`) or a (:data:`_A`) of :class:`SinoidProfile`
+    at the times ``t``, clamped to [0, t_e]: acceleration until t_b, cruise until t_v, braking
+    until t_e, then rest at the goal (3.40-3.48); ``k`` the :class:`_SinoidConstants`."""
+    a, v, t_b, t_e, t_v, w = k.a, k.v, k.t_b, k.t_e, k.t_v, k.w
     for n in range(t.shape[0]):
         tau = min(max(t[n], 0.0), t_e)
         phase = 0 if tau <= t_b else (1 if tau <= t_v else 2)
         x = tau - t_v  # time into the braking
-        if which == 0:
+        if which == _S:
             if phase == 0:
-                value = a * (0.25 * (tau * tau) + acc_c * (math.cos(w * tau) - 1.0))  # (3.43)
+                value = a * (0.25 * (tau * tau) + k.acc_c * (math.cos(w * tau) - 1.0))  # (3.43)
             elif phase == 1:
-                value = v * (tau - t_b) + cruise_c  # (3.45), s(t_b) = a t_b^2 / 4
+                value = v * (tau - t_b) + k.cruise_c  # (3.45), s(t_b) = a t_b^2 / 4
             else:
                 value = (0.5 * a) * (
-                    t_e * (tau + t_b) - 0.5 * (tau * tau + t_e2 + t_b2x2)
-                    + brake_c * (1.0 - math.cos(w * x))
+                    t_e * (tau + t_b) - 0.5 * (tau * tau + k.t_e2 + k.t_b2x2)
+                    + k.brake_c * (1.0 - math.cos(w * x))
                 )  # (3.48)  # fmt: skip
-            out[n] = length if tau >= t_e else value
-        elif which == 1:
+            out[n] = k.length if tau >= t_e else value
+        elif which == _V:
             if phase == 0:
-                value = a * (0.5 * tau - ramp_c * math.sin(w * tau))  # (3.42)
+                value = a * (0.5 * tau - k.ramp_c * math.sin(w * tau))  # (3.42)
             elif phase == 1:
                 value = v  # (3.44)
             else:
-                value = v - a * (0.5 * x - ramp_c * math.sin(w * x))  # (3.47)
+                value = v - a * (0.5 * x - k.ramp_c * math.sin(w * x))  # (3.47)
             out[n] = 0.0 if tau >= t_e else value
         else:
             if phase == 0:
-                sine = math.sin(w_half * tau)
+                sine = math.sin(k.w_half * tau)
                 value = a * (sine * sine)  # (3.41)
             elif phase == 1:
                 value = 0.0
             else:
-                sine = math.sin(w_half * x)
+                sine = math.sin(k.w_half * x)
                 value = -a * (sine * sine)  # (3.46)
             out[n] = 0.0 if tau >= t_e else value
 

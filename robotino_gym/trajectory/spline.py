@@ -55,10 +55,11 @@ _TWO_PI = 2.0 * math.pi
 # c_p (x - x_i)^p over p with the powers built up by multiplication, so the values equal
 # PPoly's bit for bit (tests/test_trajectory_spline.py checks it). PPoly's call costs about
 # 11 us before its first point and a path frame some 20 NumPy calls more; at a reset they
-# were most of the table building. No fast-math flag: the sums are rounded as in scipy.
+# were most of the table building. No fast-math flag, so the sums are rounded as in scipy, and
+# NumPy's error model (a zero divisor gives inf or nan, as in the NumPy code they replace).
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def ppoly_piece(breaks: NDArray, x: float, hint: int) -> int:
     """The piece ``i`` of ``x``: ``breaks[i] <= x < breaks[i + 1]``, the last from its end on,
     the first before the start (PPoly's, extrapolating). ``hint`` (a piece) is tried first,
@@ -77,7 +78,7 @@ def ppoly_piece(breaks: NDArray, x: float, hint: int) -> int:
     return lo
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def ppoly_value(c: NDArray, i: int, j: int, u: float) -> float:
     """Column ``j`` of piece ``i`` of the cubic or quintic PPoly coefficients ``c`` ``(order,
     pieces, dims)`` at ``u = x - x_i``: PPoly's sum over the powers of ``u``, lowest first."""
@@ -93,14 +94,20 @@ def ppoly_value(c: NDArray, i: int, j: int, u: float) -> float:
     )  # fmt: skip
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def ppoly_slope(c: NDArray, i: int, j: int, u: float) -> float:
     """The first derivative of column ``j`` of the cubic piece ``i`` at ``u``, as PPoly's
     ``nu=1`` sums it: each power's coefficient times the power, then times its exponent."""
     return 0.0 + c[2, i, j] * 1.0 * 1.0 + c[1, i, j] * u * 2.0 + c[0, i, j] * (u * u) * 3.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
+def _turns(angle: float) -> float:
+    """The multiple of 2 pi nearest to ``angle``."""
+    return _TWO_PI * np.rint(angle / _TWO_PI)
+
+
+@njit(cache=True, error_model="numpy")
 def _ppoly_rows(breaks: NDArray, c: NDArray, x: NDArray, out: NDArray) -> None:
     """``out[n] = PPoly(c, breaks)(x[n])``, ``c`` ``(order, pieces, dims)``, ``out`` ``(N,
     dims)``."""
@@ -112,7 +119,7 @@ def _ppoly_rows(breaks: NDArray, c: NDArray, x: NDArray, out: NDArray) -> None:
             out[n, j] = ppoly_value(c, i, j, u)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _native_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, out):
     """``out[n]``: r, r', r'' w.r.t. the spline's own parameter at arc length ``s[n]`` (in [0,
     length]): at k = k(s) clamped to [0, k_max] for ``exact``, else at s; ``out`` ``(N, 6)``."""
@@ -128,7 +135,7 @@ def _native_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, out):
             out[n, j] = ppoly_value(jet_c, p, j, u)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _frame_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, s_tab, heading_tab, out):
     """The path frame at every ``s``: ``out`` ``(N, 6)`` holds x, y, the tangent dr/ds, the
     heading and its rate d(heading)/ds (:meth:`SplinePath.frame`). The heading is the
@@ -143,7 +150,7 @@ def _frame_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, s_tab, headin
         j = ppoly_piece(s_tab, s[n], j)
         slope = (heading_tab[j + 1] - heading_tab[j]) / (s_tab[j + 1] - s_tab[j])
         ref = slope * (s[n] - s_tab[j]) + heading_tab[j]
-        out[n, 4] = raw + _TWO_PI * np.rint((ref - raw) / _TWO_PI)
+        out[n, 4] = raw + _turns(ref - raw)
         if exact:  # a unit tangent; the rate is the curvature
             out[n, 2], out[n, 3] = x1 / speed, y1 / speed
             out[n, 5] = cross / math.pow(speed, 3.0)
@@ -151,7 +158,7 @@ def _frame_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, s_tab, headin
             out[n, 5] = cross / (x1 * x1 + y1 * y1)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _gauss_speeds(jet_breaks, jet_c, k_tab, nodes, out):
     """|r'(k)| at the Gauss-Legendre ``nodes`` (on [-1, 1]) of both halves of every table
     step ``k_tab[i] .. k_tab[i + 1]``: ``out`` ``(steps, 2, nodes)``."""
@@ -168,7 +175,7 @@ def _gauss_speeds(jet_breaks, jet_c, k_tab, nodes, out):
                 out[i, h, g] = math.sqrt(x1 * x1 + y1 * y1)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _inverse_table(jet_breaks, jet_c, k_tab, jet_tab, weighted, s_tab, k_c, error):
     """The arc-length table and its inverse (:meth:`SplinePath._table`): ``s_tab`` from the
     steps' quadrature sums ``weighted`` ``(steps, 2)`` (the Gauss weights applied to
@@ -207,7 +214,7 @@ def _inverse_table(jet_breaks, jet_c, k_tab, jet_tab, weighted, s_tab, k_c, erro
         error[i] = miss * math.sqrt(x1 * x1 + y1 * y1)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _inverse_slopes(jet_tab, i):
     """dk/ds and d2k/ds2 at table row ``i`` of the index spline's jet."""
     x1, y1, x2, y2 = jet_tab[i, 2], jet_tab[i, 3], jet_tab[i, 4], jet_tab[i, 5]
@@ -215,7 +222,7 @@ def _inverse_slopes(jet_tab, i):
     return 1.0 / speed, -(x1 * x2 + y1 * y2) / math.pow(speed, 4.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _first_cusp(tangents):
     """Index of the first tangent that reverses against the one before or vanishes against
     the path's typical speed, -1 if none (:meth:`SplinePath._check_cusps`)."""
@@ -231,15 +238,16 @@ def _first_cusp(tangents):
     return -1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _heading_table(tangents, out):
-    """The tangents' directions, unwrapped along the table (each turn taken in (-pi, pi])."""
+    """The tangents' directions, unwrapped along the table (each turn from one to the next
+    reduced to [-pi, pi])."""
     raw0 = math.atan2(tangents[0, 1], tangents[0, 0])
     out[0], prev, total = raw0, raw0, 0.0
     for i in range(1, tangents.shape[0]):
         raw = math.atan2(tangents[i, 1], tangents[i, 0])
         turn = raw - prev
-        turn -= _TWO_PI * np.rint(turn / _TWO_PI)
+        turn -= _turns(turn)
         total = turn if i == 1 else total + turn
         out[i] = raw0 + total
         prev = raw
@@ -436,7 +444,7 @@ class SplinePath:
             fit_r = _at(index_spline, base[::stride])
             fit_r[:: self._intermediate + 1] = wp  # the knots exactly
             jet_s = _jet(CubicSpline(fit_s, fit_r, axis=0, bc_type="natural"))
-            self._k_breaks, self._k_c = np.zeros(2), np.zeros((6, 1, 1))  # unused
+            self._k_breaks, self._k_c = s_tab, np.zeros((6, 1, 1))  # unused
             self._jet_breaks, self._jet_c = jet_s.x, np.ascontiguousarray(jet_s.c)
             tangent_tab = _at(jet_s, s_tab)[:, 2:4]
             self._check_cusps(tangent_tab, k_tab)
@@ -544,7 +552,7 @@ class SplinePath:
         return np.minimum(np.maximum(s, 0.0), self._length)
 
     def _rows(self, s: NDArray) -> tuple[NDArray, NDArray]:
-        """Clamped ``s`` as the kernels take it, and their output rows for it."""
+        """``s`` (in [0, length]) flattened as the kernels take it, and their output rows."""
         q = np.ascontiguousarray(s.reshape(-1))
         return q, np.empty((q.size, 6))
 
@@ -612,7 +620,7 @@ class SplinePath:
         q, f = self._rows(s)
         _frame_rows(q, *self._spline(), self._s_tab, self._heading_tab, f)  # (3.53), SPEC 6.6
         f = f.reshape(*s.shape, 6)
-        return PathFrame(f[..., 0:2], f[..., 2:4], f[..., 4], f[..., 5])
+        return PathFrame(f[..., 0:2], f[..., 2:4], f[..., 4][()], f[..., 5][()])  # scalars at 0-d
 
     # ---------------------------------------------------------------------------- projection
     def project(self, points: ArrayLike, s_guess: ArrayLike, window: ArrayLike) -> NDArray:

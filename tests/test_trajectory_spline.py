@@ -509,7 +509,7 @@ def test_compiled_frame_is_the_numpy_formulas_bit_for_bit(reparam):
     path = SplinePath(wp, reparam)
     s = np.concatenate([np.linspace(0.0, path.length, 997), path.arc_table, path.knots])
     if reparam == "exact":
-        k_of_s = PPoly(path._k_c[..., 0], path._k_breaks)
+        k_of_s = PPoly(path._k_c[..., 0], path.arc_table)
         k = np.minimum(np.maximum(k_of_s(s), 0.0), len(wp) - 1.0)
     else:
         k = s

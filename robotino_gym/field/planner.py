@@ -45,7 +45,12 @@ from scipy.sparse.csgraph import shortest_path
 from robotino_gym._jit import CONTRACT
 from robotino_gym.field.geometry import Boxes, Obstacle, segment_box_gap
 from robotino_gym.field.llsf import ROBOT_RADIUS, Field, LLSFField, Location, nearest_surface
-from robotino_gym.trajectory.spline import natural_index_spline, ppoly_slope, ppoly_value
+from robotino_gym.trajectory.spline import (
+    natural_index_spline,
+    ppoly_piece,
+    ppoly_slope,
+    ppoly_value,
+)
 
 __all__ = ["ARC_SIDES", "PlannedPath", "Task", "plan", "random_task", "spline_points"]
 
@@ -289,19 +294,22 @@ def spline_samples(
     ):
         raise ValueError(f"spacing must be a finite length > 0 m, got {spacing!r}")
     wp = np.ascontiguousarray(wp)
-    return _sample_spline(wp, _index_coefficients(wp), float(spacing))
+    return _sample_spline(wp, *_index_spline(wp), float(spacing))
 
 
-def _index_coefficients(wp: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The natural index spline's PPoly coefficients ``(4, n, 2)`` through ``wp`` (unused for
-    two waypoints, a straight segment)."""
-    return natural_index_spline(wp).c if len(wp) > 2 else np.zeros((4, 1, 2))
+def _index_spline(wp: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The natural index spline through ``wp`` as the kernels take it: its breakpoints and
+    PPoly coefficients ``(4, n, 2)`` (unused for two waypoints, a straight segment)."""
+    if len(wp) == 2:
+        return np.array([0.0, 1.0]), np.zeros((4, 1, 2))
+    spline = natural_index_spline(wp)
+    return spline.x, spline.c
 
 
 @njit(cache=True, error_model="numpy")
-def _sample_spline(wp, c, spacing):
-    """:func:`spline_samples` of the spline through ``wp`` with index-spline coefficients ``c``:
-    the points are PPoly's values bit for bit (no fast-math flag here)."""
+def _sample_spline(wp, breaks, c, spacing):
+    """:func:`spline_samples` of the spline through ``wp`` with index-spline breakpoints and
+    coefficients ``c``: the points are PPoly's values bit for bit (no fast-math flag here)."""
     n = wp.shape[0] - 1
     counts = np.empty(n, dtype=np.intp)
     for i in range(n):
@@ -309,7 +317,7 @@ def _sample_spline(wp, c, spacing):
         counts[i] = max(math.ceil(1.5 * math.sqrt(dx * dx + dy * dy) / spacing), 8)
     total = counts.sum() + 1
     piece, points = np.empty(total, dtype=np.intp), np.empty((total, 2))
-    m = 0
+    m, p = 0, 0
     for i in range(n + 1):
         for j in range(counts[i] if i < n else 1):  # then the end point, on the last piece
             k = i + j / counts[i] if i < n else float(n)
@@ -318,9 +326,9 @@ def _sample_spline(wp, c, spacing):
                 points[m, 0] = wp[0, 0] + k * (wp[1, 0] - wp[0, 0])
                 points[m, 1] = wp[0, 1] + k * (wp[1, 1] - wp[0, 1])
             else:
-                p = min(int(k), n - 1)  # the piece on the unit breakpoints, as PPoly finds it
-                points[m, 0] = ppoly_value(c, p, 0, k - p)
-                points[m, 1] = ppoly_value(c, p, 1, k - p)
+                p = ppoly_piece(breaks, k, p)
+                points[m, 0] = ppoly_value(c, p, 0, k - breaks[p])
+                points[m, 1] = ppoly_value(c, p, 1, k - breaks[p])
             m += 1
     return piece, points
 
@@ -367,19 +375,19 @@ def _spline_faults(
     b = field_.boxes
     faulty = np.zeros(len(wp) - 1, dtype=np.bool_)
     least, nearest = _scan_spline(
-        wp, _index_coefficients(wp), SAMPLE_SPACING, b.centers, b.half, b.cos, b.sin,
+        wp, *_index_spline(wp), SAMPLE_SPACING, b.centers, b.half, b.cos, b.sin,
         float(field_.side), bound - GEOMETRY_TOLERANCE, faulty,
     )  # fmt: skip
     return np.flatnonzero(faulty), least, field_.obstacle_names[nearest]
 
 
 @njit(cache=True, error_model="numpy")
-def _scan_spline(wp, c, spacing, centers, half, cos, sin, side, bound, faulty):
-    """:func:`_spline_faults` of the spline through ``wp`` with index-spline coefficients
-    ``c``: sets ``faulty`` per piece, returns the least distance of a sample to an obstacle and
-    the obstacle's index (as ``clearance``'s). The tangents are PPoly's derivative bit for bit
-    (no fast-math flag here)."""
-    piece, points = _sample_spline(wp, c, spacing)
+def _scan_spline(wp, breaks, c, spacing, centers, half, cos, sin, side, bound, faulty):
+    """:func:`_spline_faults` of the spline through ``wp`` with index-spline breakpoints and
+    coefficients ``c``: sets ``faulty`` per piece, returns the least distance of a sample to an
+    obstacle and the obstacle's index (as ``clearance``'s). The tangents are PPoly's derivative
+    bit for bit (no fast-math flag here)."""
+    piece, points = _sample_spline(wp, breaks, c, spacing)
     least, nearest = np.inf, 0
     for m in range(piece.shape[0]):
         d, o = nearest_surface(points[m, 0], points[m, 1], centers, half, cos, sin, side)
@@ -389,11 +397,11 @@ def _scan_spline(wp, c, spacing, centers, half, cos, sin, side, bound, faulty):
             faulty[piece[m]] = True
     n = wp.shape[0] - 1
     if n > 1:  # tangents at k = m / 16: none may reverse against the one before, or vanish
-        px, py = 0.0, 0.0
+        px, py, p = 0.0, 0.0, 0
         for m in range(16 * n + 1):
             k = m * 0.0625 if m < 16 * n else float(n)  # numpy.linspace(0, n, 16 n + 1)
-            p = min(int(k), n - 1)
-            tx, ty = ppoly_slope(c, p, 0, k - p), ppoly_slope(c, p, 1, k - p)
+            p = ppoly_piece(breaks, k, p)
+            tx, ty = ppoly_slope(c, p, 0, k - breaks[p]), ppoly_slope(c, p, 1, k - breaks[p])
             if m > 0 and (tx * px + ty * py <= 0.0 or math.hypot(tx, ty) <= 0.0):
                 faulty[p] = True
             px, py = tx, ty

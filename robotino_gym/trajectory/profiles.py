@@ -15,6 +15,7 @@ could reach along a path under the wheel-speed and path-acceleration limits.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple, Protocol, runtime_checkable
@@ -168,17 +169,21 @@ class SinoidProfile:
         """s (``which`` :data:`_S`), v (:data:`_V`) or a (:data:`_A`) at ``t``
         (:func:`_sinoid_rows`)."""
         t = _times(t)
+        out = np.empty(t.shape)
+        _sinoid_rows(np.ascontiguousarray(t.reshape(-1)), which, self._constants, out.reshape(-1))
+        return out
+
+    @functools.cached_property
+    def _constants(self) -> _SinoidConstants:
+        """The closed forms' factors, grouped as the formulas in :func:`_sinoid_rows` use
+        them (once per profile)."""
         t_b, t_e, a, v = self.accel_time, self.duration, self.a_max, self.v_peak
-        # the closed forms' factors, grouped as the formulas in _sinoid_rows use them
-        constants = _SinoidConstants(
+        return _SinoidConstants(
             length=self.length, a=a, v=v, t_b=t_b, t_e=t_e, t_v=t_e - t_b,
             w=2.0 * np.pi / t_b, w_half=np.pi / t_b, acc_c=t_b**2 / (8.0 * np.pi**2),
             cruise_c=0.25 * a * t_b**2, t_e2=t_e**2, t_b2x2=2.0 * t_b**2,
             brake_c=t_b**2 / (4.0 * np.pi**2), ramp_c=t_b / (4.0 * np.pi),
         )  # fmt: skip
-        out = np.empty(t.shape)
-        _sinoid_rows(np.ascontiguousarray(t.reshape(-1)), which, constants, out.reshape(-1))
-        return out
 
     def s(self, t: ArrayLike) -> NDArray:
         """Arc length s(t) [m]."""

@@ -158,6 +158,16 @@ def _frame_rows(s, k_breaks, k_c, k_max, jet_breaks, jet_c, exact, s_tab, headin
             out[n, 5] = cross / (x1 * x1 + y1 * y1)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _speed_at(jet_breaks, jet_c, k, p):
+    """|r'(k)| of the jet ``(jet_breaks, jet_c)``, and the piece of ``k`` (looked up from
+    ``p``)."""
+    p = ppoly_piece(jet_breaks, k, p)
+    x1 = ppoly_value(jet_c, p, 2, k - jet_breaks[p])
+    y1 = ppoly_value(jet_c, p, 3, k - jet_breaks[p])
+    return math.sqrt(x1 * x1 + y1 * y1), p
+
+
 @njit(cache=True, error_model="numpy")
 def _gauss_speeds(jet_breaks, jet_c, k_tab, nodes, out):
     """|r'(k)| at the Gauss-Legendre ``nodes`` (on [-1, 1]) of both halves of every table
@@ -168,11 +178,7 @@ def _gauss_speeds(jet_breaks, jet_c, k_tab, nodes, out):
         for h in range(2):
             centre = k_tab[i] + quarter * (1.0 + 2.0 * h)
             for g in range(nodes.shape[0]):
-                k = centre + quarter * nodes[g]
-                p = ppoly_piece(jet_breaks, k, p)
-                x1 = ppoly_value(jet_c, p, 2, k - jet_breaks[p])
-                y1 = ppoly_value(jet_c, p, 3, k - jet_breaks[p])
-                out[i, h, g] = math.sqrt(x1 * x1 + y1 * y1)
+                out[i, h, g], p = _speed_at(jet_breaks, jet_c, centre + quarter * nodes[g], p)
 
 
 @njit(cache=True, error_model="numpy")
@@ -208,10 +214,8 @@ def _inverse_table(jet_breaks, jet_c, k_tab, jet_tab, weighted, s_tab, k_c, erro
         p = ppoly_piece(s_tab, s_mid, p)
         middle = k_tab[i] + 0.5 * (k_tab[i + 1] - k_tab[i])
         miss = abs(ppoly_value(k_c, p, 0, s_mid - s_tab[p]) - middle)
-        q = ppoly_piece(jet_breaks, middle, q)
-        x1 = ppoly_value(jet_c, q, 2, middle - jet_breaks[q])
-        y1 = ppoly_value(jet_c, q, 3, middle - jet_breaks[q])
-        error[i] = miss * math.sqrt(x1 * x1 + y1 * y1)
+        speed, q = _speed_at(jet_breaks, jet_c, middle, q)
+        error[i] = miss * speed
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -431,10 +435,9 @@ class SplinePath:
         self._length = float(s_tab[-1])
 
         # what the kernels evaluate (_native_rows): the spline's jet over its own parameter, for
-        # "exact" behind k(s)
-        self._k_max = float(n)
+        # "exact" behind k(s), a quintic over the arc-length table
         if reparam == "exact":
-            self._k_breaks, self._k_c = s_tab, k_c
+            self._k_c = k_c
             self._jet_breaks, self._jet_c = jet_k.x, jet_k.c
             tangent_tab = jet_tab[:, 2:4]
         else:
@@ -444,7 +447,7 @@ class SplinePath:
             fit_r = _at(index_spline, base[::stride])
             fit_r[:: self._intermediate + 1] = wp  # the knots exactly
             jet_s = _jet(CubicSpline(fit_s, fit_r, axis=0, bc_type="natural"))
-            self._k_breaks, self._k_c = s_tab, np.zeros((6, 1, 1))  # unused
+            self._k_c = np.zeros((6, 1, 1))  # unused
             self._jet_breaks, self._jet_c = jet_s.x, np.ascontiguousarray(jet_s.c)
             tangent_tab = _at(jet_s, s_tab)[:, 2:4]
             self._check_cusps(tangent_tab, k_tab)
@@ -558,7 +561,8 @@ class SplinePath:
 
     def _spline(self) -> tuple[NDArray, NDArray, float, NDArray, NDArray, bool]:
         """The kernels' arguments describing the spline (:func:`_native_rows`)."""
-        return (self._k_breaks, self._k_c, self._k_max, self._jet_breaks, self._jet_c,
+        k_max = float(self._waypoints.shape[0] - 1)
+        return (self._s_tab, self._k_c, k_max, self._jet_breaks, self._jet_c,
                 self._reparam == "exact")  # fmt: skip
 
     def _position(self, s: NDArray) -> NDArray:

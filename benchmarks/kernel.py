@@ -10,8 +10,12 @@ The native batch env steps with random actions, resetting ended episodes as it g
 compiled step alone (:func:`robotino_gym.envs.kernels.step_batch`, or
 :func:`~robotino_gym.envs.kernels.step_robots` below
 :data:`~robotino_gym.envs.kernels.PARALLEL_MIN` robots), timed around each call; the
-difference is the step's Python part (validation, autoreset, infos). Each figure is the median
-of ``--repeats`` runs of ``--seconds``. To compare two commits, run it from a worktree of each
+difference is the step's Python part (validation, autoreset, infos). It also splits the time of
+one batch step [us]: the step kernel, the autoreset's compiled restart of the ended episodes
+(:func:`~robotino_gym.envs.kernels.restart_robots`, with the robots it restarts per step; it
+runs where every reset draw is a pool row, as with the default task pool) and the rest, the
+step's Python and NumPy work. Each figure is the median of ``--repeats`` runs of
+``--seconds``. To compare two commits, run it from a worktree of each
 (``PYTHONPATH=WORKTREE``, each with its own ``NUMBA_CACHE_DIR``), alternating them in both orders:
 the machine's speed drifts.
 
@@ -72,23 +76,30 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return args
 
 
-@contextlib.contextmanager
-def _timed_kernels(clock: list[float]) -> Iterator[None]:
-    """Add the time spent in the step kernels to ``clock[0]`` while inside."""
-    names = ("step_batch", "step_robots")
-    originals = {name: getattr(kernels, name) for name in names}
+#: The kernels timed by :func:`_timed_kernels`, by clock: the step, the autoreset's restart.
+TIMED = {"step_batch": "step", "step_robots": "step", "restart_robots": "restart"}
 
-    def timed(kernel: Callable[..., None]) -> Callable[..., None]:
-        def call(*args: Any) -> None:
+
+@contextlib.contextmanager
+def _timed_kernels(clock: dict[str, float]) -> Iterator[None]:
+    """While inside, add the time spent in each kernel of :data:`TIMED` to its entry of
+    ``clock`` and the robots that ``restart_robots`` restarts to ``clock["restarts"]``."""
+    originals = {name: getattr(kernels, name) for name in TIMED}
+
+    def timed(name: str, kernel: Callable[..., Any]) -> Callable[..., Any]:
+        def call(*args: Any) -> Any:
             start = time.perf_counter()
-            kernel(*args)
-            clock[0] += time.perf_counter() - start
+            result = kernel(*args)
+            clock[TIMED[name]] += time.perf_counter() - start
+            if name == "restart_robots":
+                clock["restarts"] += len(args[0])
+            return result
 
         return call
 
     try:
         for name, kernel in originals.items():
-            setattr(kernels, name, timed(kernel))
+            setattr(kernels, name, timed(name, kernel))
         yield
     finally:
         for name, kernel in originals.items():
@@ -96,8 +107,10 @@ def _timed_kernels(clock: list[float]) -> Iterator[None]:
 
 
 def run(args: Args) -> list[dict[str, float]]:
-    """One row per thread count: ``threads``, ``env_steps_per_s`` and ``kernel_steps_per_s``
-    (medians); with ``compare_prefetch`` also ``kernel_no_prefetch_steps_per_s`` and
+    """One row per thread count: ``threads``, ``env_steps_per_s`` and ``kernel_steps_per_s``,
+    and per batch step ``step_us`` (the step kernel), ``restart_us`` (the compiled restart),
+    ``rest_us`` (the remainder of ``env.step``) and ``restarts`` (robots restarted), all
+    medians; with ``compare_prefetch`` also ``kernel_no_prefetch_steps_per_s`` and
     ``prefetch_ratio`` (the median of the paired runs' ratios, with over without)."""
     kwargs: dict[str, Any] = {"plant": args.plant}
     if args.task_pool >= 0:
@@ -112,15 +125,21 @@ def run(args: Args) -> list[dict[str, float]]:
     most = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]  # set at import
     ahead = int(icfg[kernels.K_PREFETCH])
 
-    def timed_run() -> tuple[float, float]:
-        clock, n = [0.0], 0
+    def timed_run() -> tuple[float, float, dict[str, float]]:
+        clock, n = dict.fromkeys(("step", "restart", "restarts"), 0.0), 0
         with _timed_kernels(clock):
             start = time.perf_counter()
             while time.perf_counter() - start < args.seconds:
                 envs.step(actions[n % len(actions)])
                 n += 1
             elapsed = time.perf_counter() - start
-        return args.num_envs * n / elapsed, args.num_envs * n / clock[0]
+        split = {
+            "step_us": 1e6 * clock["step"] / n,
+            "restart_us": 1e6 * clock["restart"] / n,
+            "rest_us": 1e6 * (elapsed - clock["step"] - clock["restart"]) / n,
+            "restarts": clock["restarts"] / n,
+        }
+        return args.num_envs * n / elapsed, args.num_envs * n / clock["step"], split
 
     for threads in (t for t in counts if 1 <= t <= most):
         numba.set_num_threads(threads)
@@ -128,6 +147,7 @@ def run(args: Args) -> list[dict[str, float]]:
         for k in range(30):  # warm up: compile or load the kernels, fill the episodes
             envs.step(actions[k % len(actions)])
         env_rates, kernel_rates, plain_rates, ratios = [], [], [], []
+        splits: dict[str, list[float]] = {}
         for r in range(args.repeats):
             paired = {}
             order = (ahead, 0) if r % 2 == 0 else (0, ahead)
@@ -137,6 +157,8 @@ def run(args: Args) -> list[dict[str, float]]:
             icfg[kernels.K_PREFETCH] = ahead
             env_rates.append(paired[ahead][0])
             kernel_rates.append(paired[ahead][1])
+            for key, value in paired[ahead][2].items():
+                splits.setdefault(key, []).append(value)
             if args.compare_prefetch:
                 plain_rates.append(paired[0][1])
                 ratios.append(paired[ahead][1] / paired[0][1])
@@ -144,6 +166,7 @@ def run(args: Args) -> list[dict[str, float]]:
             "threads": threads,
             "env_steps_per_s": float(np.median(env_rates)),
             "kernel_steps_per_s": float(np.median(kernel_rates)),
+            **{key: float(np.median(values)) for key, values in splits.items()},
         }
         if args.compare_prefetch:
             row["kernel_no_prefetch_steps_per_s"] = float(np.median(plain_rates))
@@ -164,7 +187,9 @@ def main(argv: list[str] | None = None) -> list[dict[str, float]]:
     for r in rows:
         line = (
             f"  threads={r['threads']}: env.step {r['env_steps_per_s']:,.0f}; "
-            f"kernel alone {r['kernel_steps_per_s']:,.0f}"
+            f"kernel alone {r['kernel_steps_per_s']:,.0f}; per batch step: kernel "
+            f"{r['step_us']:,.0f} us, restart {r['restart_us']:,.0f} us ({r['restarts']:.1f} "
+            f"robots), rest {r['rest_us']:,.0f} us"
         )
         if "prefetch_ratio" in r:
             line += (

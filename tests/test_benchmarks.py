@@ -217,11 +217,16 @@ def test_kernel_benchmark_times_the_step_and_its_kernel():
     assert _is_number(row["env_steps_per_s"]) and row["env_steps_per_s"] > 0
     # the kernel alone is part of the step, so it runs at least as fast
     assert row["kernel_steps_per_s"] >= row["env_steps_per_s"]
+    # the split of a batch step: its parts add up to the step's time
+    parts = row["step_us"] + row["restart_us"] + row["rest_us"]
+    assert all(row[k] >= 0 for k in ("step_us", "restart_us", "rest_us", "restarts"))
+    assert parts == pytest.approx(16e6 / row["env_steps_per_s"], rel=0.2)
     # the timing wrappers are gone again: the kernels are Numba's dispatchers
     from numba.core.dispatcher import Dispatcher
 
     assert isinstance(kernel.kernels.step_robots, Dispatcher)
     assert isinstance(kernel.kernels.step_batch, Dispatcher)
+    assert isinstance(kernel.kernels.restart_robots, Dispatcher)
     with pytest.raises(SystemExit, match="--num-envs"):
         kernel.parse_args(["--num-envs", "0"])
     # paired runs with and without the table prefetch; the prefetch is switched on again after

@@ -8,6 +8,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import robotino_gym
+from robotino_gym.envs import batch
 from robotino_gym.envs.vector import SplineTrackingVectorEnv
 
 IDS = robotino_gym.ENV_IDS
@@ -264,13 +265,24 @@ def test_pool_rows_drawn_in_blocks_are_the_one_by_one_draws():
     assert not noisy.unwrapped.core._rows_only
 
 
-def test_compiled_restart_equals_metrics_then_reset():
+@pytest.mark.parametrize("draws", [batch.ROW_DRAWS, 2])
+def test_compiled_restart_equals_metrics_then_reset(draws, monkeypatch):
     """Where every reset draw is a pool row, the autoreset is one compiled call
     (``kernels.restart_robots``); its observations, rewards, final observations and episode
     metrics equal those of the general path (metrics, then ``reset``), bit for bit. Half the
     robots stand still, so their episodes run into the time limit; midway every robot gets a
     new generator and half of them are reset, so that the others' next autoresets draw their
-    pool rows from the new generators too."""
+    pool rows from the new generators too. With blocks of 2 drawn rows, the robots' rows are
+    used up and drawn again many times (the same numbers as drawn one by one)."""
+    monkeypatch.setattr(batch, "ROW_DRAWS", draws)
+    refills = []
+    refill = batch.BatchCore._refill_rows
+
+    def counted(self, idx):
+        refills.append(int((self._rows_used[idx] == self._row_draws.shape[1]).sum()))
+        refill(self, idx)
+
+    monkeypatch.setattr(batch.BatchCore, "_refill_rows", counted)
 
     def rollout(compiled):
         envs = gym.make_vec(
@@ -302,6 +314,9 @@ def test_compiled_restart_equals_metrics_then_reset():
             np.testing.assert_array_equal(a[4][key], b[4][key], err_msg=key)
         ends += bool(a[4])
     assert ends > 10
+    # blocks were drawn at the robots' first resets (40) and after the new generators (76 in
+    # all with blocks of 32); with blocks of 2 also after every second episode
+    assert sum(refills) > (80 if draws == 2 else 40)
 
 
 def test_infos_report_each_robots_state_after_step_and_reset():

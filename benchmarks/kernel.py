@@ -10,7 +10,7 @@ The native batch env steps with random actions, resetting ended episodes as it g
 compiled step alone (:func:`robotino_gym.envs.kernels.step_batch`, or
 :func:`~robotino_gym.envs.kernels.step_robots` below
 :data:`~robotino_gym.envs.kernels.PARALLEL_MIN` robots), timed around each call; the
-difference is the step's Python part (validation, autoreset, infos). It also splits the time of
+difference is the rest of the step (validation, autoreset, infos). It also splits the time of
 one batch step [us]: the step kernel, the autoreset's compiled restart of the ended episodes
 (:func:`~robotino_gym.envs.kernels.restart_robots`, with the robots it restarts per step; it
 runs where every reset draw is a pool row, as with the default task pool) and the rest, the

@@ -402,7 +402,7 @@ def _scan_spline(wp, breaks, c, spacing, centers, half, cos, sin, side, bound, f
             k = m * 0.0625 if m < 16 * n else float(n)  # numpy.linspace(0, n, 16 n + 1)
             p = ppoly_piece(breaks, k, p)
             tx, ty = ppoly_slope(c, p, 0, k - breaks[p]), ppoly_slope(c, p, 1, k - breaks[p])
-            if m > 0 and (tx * px + ty * py <= 0.0 or math.hypot(tx, ty) <= 0.0):
+            if m > 0 and (tx * px + ty * py <= 0.0 or (tx == 0.0 and ty == 0.0)):
                 faulty[p] = True
             px, py = tx, ty
     return least, nearest

@@ -34,7 +34,7 @@ def make_vec(
     """The training VecEnv, Monitor-wrapped; worker ``i`` is seeded ``seed + i``.
 
     ``vec_env``: ``"dummy"`` and ``"subproc"`` use ``make_vec_env`` over single envs;
-    ``"native"`` steps all robots in one NumPy batch (:mod:`robotino_gym.envs.sb3`, the same
+    ``"native"`` steps all robots as one batch (:mod:`robotino_gym.envs.sb3`, the same
     episodes as single envs with the same seeds, several times faster per step).
     """
     if vec_env == "native":

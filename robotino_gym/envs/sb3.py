@@ -1,6 +1,6 @@
 """Stable-Baselines3 adapter for the native batch environments (``train`` extra).
 
-:func:`make_sb3_vec_env` returns an SB3 ``VecEnv`` that steps all robots in one NumPy batch, with
+:func:`make_sb3_vec_env` returns an SB3 ``VecEnv`` that steps all robots as one batch, with
 SB3's conventions: automatic reset on ``done``, ``infos[i]["terminal_observation"]`` and
 ``infos[i]["TimeLimit.truncated"]``, plus ``is_success`` and ``episode_metrics`` on the final step
 of an episode. Wrap it in ``VecMonitor`` for episode returns and ``VecNormalize`` as usual.

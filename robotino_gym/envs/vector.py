@@ -1,4 +1,4 @@
-"""Native batch environments: ``N`` robots stepped together with NumPy.
+"""Native batch environments: ``N`` robots stepped together by one compiled call.
 
 ``gym.make_vec("robotino_gym/SplineTracking-v1", num_envs=N)`` returns
 :class:`SplineTrackingVectorEnv` (the ids' ``vector_entry_point``; ``vectorization_mode="sync"``
@@ -43,7 +43,7 @@ DEFAULT_TASK_POOL = 256
 
 
 class RobotinoVectorEnv(gym.vector.VectorEnv):
-    """``num_envs`` Robotino environments in one NumPy batch.
+    """``num_envs`` Robotino environments stepped as one batch (one compiled call per step).
 
     Parameters
     ----------

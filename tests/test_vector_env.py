@@ -239,6 +239,25 @@ def test_prefetch_hint_compiles_to_llvm_prefetch_and_reads_nothing_wrong():
     assert "llvm.prefetch" in touch.inspect_llvm(touch.signatures[0])
 
 
+def test_seeded_masked_reset_reseeds_only_the_sub_envs_it_resets():
+    """``reset(seed=s, options={"reset_mask": m})`` seeds only the sub-envs it resets, as
+    ``SyncVectorEnv`` does: the others go on with their generators. Each sub-env equals a single
+    env given the same seeds and resets."""
+    kw = dict(tasks="examples")
+    envs = gym.make_vec(
+        IDS[0], num_envs=3, task_pool=0, vectorization_mode="vector_entry_point", **kw
+    )
+    envs.reset(seed=0)
+    envs.reset(seed=10, options={"reset_mask": np.array([False, True, False])})
+    obs, _ = envs.reset(options={"reset_mask": np.array([True, True, True])})
+    # each sub-env's resets, with their seeds
+    for i, seeds in enumerate([(0, None), (1, 11, None), (2, None)]):
+        single = gym.make(IDS[0], **kw)
+        for seed in seeds:
+            last, _ = single.reset(seed=seed)
+        np.testing.assert_array_equal(obs[i], last, err_msg=f"sub-env {i}")
+
+
 def test_pool_rows_drawn_in_blocks_are_the_one_by_one_draws():
     """With a task pool and nothing else to draw, each robot's rows come from its generator in
     blocks: the numbers of one ``rng.integers(task_pool)`` per reset, also across a re-seed."""
@@ -295,7 +314,8 @@ def test_compiled_restart_equals_metrics_then_reset(draws, monkeypatch):
         out = []
         for k in range(900):
             if k == 450:
-                envs.reset(seed=11, options={"reset_mask": np.arange(40) % 4 < 2})
+                envs.unwrapped.core.seed([11 + i for i in range(40)])
+                envs.reset(options={"reset_mask": np.arange(40) % 4 < 2})
             actions = rng.uniform(-1, 1, (40, 3)) * (np.arange(40) % 2)[:, None]
             obs, reward, terminated, truncated, infos = envs.step(actions)
             final = infos.get("final_info", {}).get("episode_metrics", {})

@@ -320,15 +320,28 @@ class BatchCore:
         odometry, and for clean robots, whose estimate is kept at the true pose)."""
         return self.est_pose if self.uses_odometry else self.state[:, POSE]
 
-    def seed(self, seeds: list[int | None]) -> None:
-        """Give robot ``i`` a generator seeded with ``seeds[i]`` (``None``: fresh entropy)."""
-        self.set_generators([np.random.default_rng(s) for s in seeds])
+    def seed(self, seeds: list[int | None], idx: NDArray[np.intp] | None = None) -> None:
+        """Give robot ``i`` a generator seeded with ``seeds[i]`` (``None``: fresh entropy): every
+        robot, or only those in ``idx`` (the others keep theirs, as with ``set_generators``)."""
+        if idx is None:
+            self.set_generators([np.random.default_rng(s) for s in seeds])
+            return
+        rngs = list(self.rngs)
+        for i in idx.tolist():
+            rngs[i] = np.random.default_rng(seeds[i])
+        self._set_generators(rngs, idx)
 
     def set_generators(self, rngs: list[np.random.Generator]) -> None:
         """Use these generators from now on; the next resets also draw new field layouts."""
+        self._set_generators(rngs, np.arange(self.n))
+
+    def _set_generators(self, rngs: list[np.random.Generator], idx: NDArray[np.intp]) -> None:
+        """Use ``rngs``, of which the robots ``idx`` have new ones: those robots' next resets
+        draw a new field layout, and their pool rows anew."""
         self.rngs = list(rngs)
-        self._layouts = [None] * self.n
-        self._rows_used[:] = self._row_draws.shape[1]  # drawn from the old generators
+        for i in idx.tolist():
+            self._layouts[i] = None
+        self._rows_used[idx] = self._row_draws.shape[1]  # drawn from the old generators
 
     # ------------------------------------------------------------------ reset
     def reset(self, mask: NDArray[np.bool_], track: Any = None) -> None:

@@ -13,7 +13,8 @@ episode's ``is_success`` and ``episode_metrics``.
 
 Seeding: ``reset(seed=s)`` gives sub-env ``i`` the generator ``default_rng(s + i)``, like
 ``SyncVectorEnv``; sub-env ``i`` then produces exactly the rollout of a single env reset with
-``seed=s + i`` (``task_pool=0``).
+``seed=s + i`` (``task_pool=0``). With ``options={"reset_mask": m}`` only the sub-envs being
+reset take their seed; the others keep their generators, as in ``SyncVectorEnv``.
 """
 
 from __future__ import annotations
@@ -111,12 +112,6 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         if unknown:
             raise ValueError(f"unknown reset options {unknown}; allowed: ['reset_mask', 'track']")
         n = self.num_envs
-        if seed is not None:
-            seeds = _seeds(seed, n)
-            self.core.seed(seeds)
-            self._np_random_seed = seeds[0]
-        elif not self._started:
-            self.core.seed([None] * n)
         mask = np.asarray(options.get("reset_mask", np.ones(n, dtype=bool)), dtype=bool)
         if mask.shape != (n,):
             raise ValueError(f"reset_mask must have shape ({n},), got {mask.shape}")
@@ -125,6 +120,13 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
                 "reset_mask: the first reset must reset every sub-env (all True), got "
                 f"{mask.tolist()}"
             )
+        if seed is not None:
+            # as SyncVectorEnv: only the sub-envs being reset take their seed
+            seeds = _seeds(seed, n)
+            self.core.seed(seeds, np.flatnonzero(mask))
+            self._np_random_seed = seeds[0]
+        elif not self._started:
+            self.core.seed([None] * n)
         self.core.reset(mask, track=options.get("track"))
         self._started = True
         return self.core.observe(), self._infos()

@@ -175,6 +175,40 @@ def test_sb3_adapter_env_method_and_get_attr_reach_each_sub_env():
         venv.env_method("reset")
 
 
+def test_sb3_adapter_reset_takes_options_and_fills_reset_infos_as_dummy_vec_env():
+    """``set_options`` reaches the next ``reset()`` and ``reset_infos`` holds each sub-env's
+    info of it, as in SB3's ``DummyVecEnv`` over single envs with the same seeds; options that
+    differ between sub-envs are refused."""
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from robotino_gym.envs.sb3 import make_sb3_vec_env
+
+    n, kw = 3, {"tasks": "examples"}
+    venv = make_sb3_vec_env(IDS[0], num_envs=n, seed=3, **kw)
+    dummy = DummyVecEnv([lambda: gym.make(IDS[0], **kw) for _ in range(n)])
+    dummy.seed(3)
+    for options in ({"track": "around_m9"}, {"track": 0}):
+        venv.set_options(options)
+        dummy.set_options(options)
+        np.testing.assert_array_equal(venv.reset(), dummy.reset())
+        assert [e.name for e in venv.get_attr("episode")] == [
+            e.name for e in dummy.get_attr("episode")
+        ]
+        for got, expected in zip(venv.reset_infos, dummy.reset_infos, strict=True):
+            assert got.keys() == expected.keys()
+            for key, value in expected.items():
+                if key == "reward_terms":
+                    assert got[key] == value
+                else:
+                    np.testing.assert_array_equal(got[key], value, err_msg=key)
+    np.testing.assert_array_equal(venv.reset(), dummy.reset())  # the options are used once
+    assert [e.name for e in venv.get_attr("episode")] == [e.name for e in dummy.get_attr("episode")]
+    venv.set_options([{"track": 0}, {"track": 1}, {"track": 0}])
+    with pytest.raises(ValueError, match="same options"):
+        venv.reset()
+
+
 @pytest.mark.parametrize("disturbances", ["realistic", "none"])
 @pytest.mark.parametrize("plant", ["first_order", "motor"])
 def test_parallel_batch_equals_each_robot_stepped_alone(plant, disturbances):

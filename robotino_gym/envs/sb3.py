@@ -4,6 +4,12 @@
 SB3's conventions: automatic reset on ``done``, ``infos[i]["terminal_observation"]`` and
 ``infos[i]["TimeLimit.truncated"]``, plus ``is_success`` and ``episode_metrics`` on the final step
 of an episode. Wrap it in ``VecMonitor`` for episode returns and ``VecNormalize`` as usual.
+
+``seed`` and ``set_options`` act at the next ``reset()``, as in SB3's ``DummyVecEnv``; the
+options (``track``) must be the same for every sub-env, since the batch resets its robots in one
+call. ``reset_infos`` holds each sub-env's ``info`` (the single env's keys) of the last
+``reset()``; unlike ``DummyVecEnv`` it is not refreshed at the automatic resets, which would
+cost more than the step.
 """
 
 from __future__ import annotations
@@ -40,9 +46,16 @@ def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwar
             self._seed = seed
 
         def reset(self):
-            seed = self._seed
+            options = self._options
+            if any(o != options[0] for o in options[1:]):
+                raise ValueError(
+                    "set_options: the batch env resets every sub-env with the same options, "
+                    f"got {options}"
+                )
+            obs, _ = self.env.reset(seed=self._seed, options=options[0] or None)
             self._seed = None
-            obs, _ = self.env.reset(seed=seed)
+            self._reset_options()
+            self.reset_infos = [self.env.sub_env(i).info() for i in range(self.num_envs)]
             return obs
 
         def seed(self, seed=None):

@@ -154,7 +154,8 @@ def bounded_reward_terms(
     * ``tracking``: ``1 - e / max_deviation``, linear over the whole allowed band;
     * ``precision``: the mean of ``exp(-e / w)`` over :data:`TRACKING_KERNELS`;
     * ``heading``: the mean of ``exp(-|e_phi| / w)`` over :data:`HEADING_KERNELS`;
-    * ``rest``: 1 while the reference runs; once it has ended (``ended``),
+    * ``rest``: 1 until the end; from the end on (``ended``: the reference has ended in
+      SplineTracking, the robot has reached the end of the path in PathFollowing),
       ``exp(-speed / REST_KERNEL)``, ``speed`` the norm of the body twist in units of the
       robot's limits: the robot is asked to stop at the goal, not to hover there;
     * ``smoothness``: ``1 - mean((a - a_prev)^2) / 4``;

@@ -204,7 +204,7 @@ _COMMON_DOC = """
     | ``tracking`` | ``1 - e / max_deviation`` | 0.5 |
     | ``precision`` | mean of ``exp(-e / 10 mm)`` and ``exp(-e / 2 mm)`` | 0.5 |
     | ``heading`` | mean of ``exp(-abs(e_phi) / 0.2 rad)`` and ``exp(-abs(e_phi) / 0.02 rad)`` | 0.4 |
-    | ``rest`` | 1 while the reference runs, then ``exp(-speed / 0.01)`` (body twist in robot limits) | 0.2 |
+    | ``rest`` | 1 until the end (SplineTracking: the reference has ended; PathFollowing: the robot is within ``goal_tolerance`` of the path's end), then ``exp(-speed / 0.01)`` (body twist in robot limits) | 0.2 |
     | ``smoothness`` | ``1 - mean((a - a_prev)^2) / 4`` | 0.1 |
     | ``progress`` | fraction of the path length gained | 0 |
     | ``completion`` | on success: the steps left until the time limit times 1.7, the largest step reward | 1 |

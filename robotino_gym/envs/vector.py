@@ -46,6 +46,19 @@ DEFAULT_TASK_POOL = 256
 class RobotinoVectorEnv(gym.vector.VectorEnv):
     """``num_envs`` Robotino environments stepped as one batch (one compiled call per step).
 
+    Spaces, reward, episode end and configuration are the single env's (its class docstring);
+    the spaces are batched: ``observation_space`` ``(num_envs, obs_dim)`` float32,
+    ``action_space`` ``(num_envs, n)`` float32.
+
+    ``step`` resets the sub-envs whose episode ended in that same step
+    (``metadata["autoreset_mode"]`` ``SAME_STEP``): the returned observation is then the new
+    episode's first, and ``infos["final_obs"]`` and ``infos["final_info"]`` (with the ``is_success``
+    and ``episode_metrics`` of the ended episodes) hold what ended, masked by ``_final_obs`` and
+    ``_final_info``. Every step's ``infos`` carries ``tracking_error``, ``path_deviation``,
+    ``collision`` and ``is_success`` for every sub-env (each with its all-true ``_`` mask), the
+    single env's scalar keys that are cheap to batch; :meth:`sub_env` gives one robot's full
+    single-env ``info``, episode and metrics.
+
     Parameters
     ----------
     num_envs:
@@ -53,7 +66,8 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
     task_pool:
         ``0``: every reset draws a fresh task from the sub-env's generator (exactly the single
         env's behaviour, but a planned LLSF task costs about 2 ms of Python per reset).
-        ``P > 0``: ``P`` tasks are drawn once at the first reset and resets pick among them.
+        ``P > 0``: ``P`` tasks are drawn once at the first reset and resets pick among them, so
+        sub-env ``i`` no longer equals a single env seeded ``seed + i``.
         ``None`` (default): 0 up to 16 envs, else 256.
     config, **kwargs:
         The environment configuration, as for the single env (``render_mode`` is not
@@ -134,6 +148,9 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
     def step(
         self, actions: NDArray[np.float32]
     ) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray, NDArray, dict[str, Any]]:
+        """Step every sub-env with its row of ``actions`` ``(num_envs, n)`` in [-1, 1] and reset
+        those whose episode ended (same step; see the class docstring):
+        ``(obs, reward, terminated, truncated, infos)``, each batched over the sub-envs."""
         obs, reward, terminated, truncated = self.advance(actions)
         infos = self._infos()  # of the step's last state, before any reset
         obs, ended = self.autoreset(obs, terminated, truncated)
@@ -283,12 +300,14 @@ def _seeds(seed: Any, n: int) -> list[int | None]:
 
 
 class SplineTrackingVectorEnv(RobotinoVectorEnv):
-    """Batch version of :class:`~robotino_gym.envs.SplineTrackingEnv`."""
+    """Batch version of :class:`~robotino_gym.envs.SplineTrackingEnv` (the batch's conventions:
+    :class:`RobotinoVectorEnv`)."""
 
     kind: ClassVar[str] = "tracking"
 
 
 class PathFollowingVectorEnv(RobotinoVectorEnv):
-    """Batch version of :class:`~robotino_gym.envs.PathFollowingEnv`."""
+    """Batch version of :class:`~robotino_gym.envs.PathFollowingEnv` (the batch's conventions:
+    :class:`RobotinoVectorEnv`)."""
 
     kind: ClassVar[str] = "path"

@@ -194,7 +194,10 @@ _COMMON_DOC = """
     ``r = sum_i w_i r_i`` over named terms, each reported in ``info["reward_terms"]``; the
     weights are ``reward_weights`` over the scheme's defaults. The reward uses true (not
     estimated) errors. ``e`` is the tracking error: to the time-indexed reference in
-    SplineTracking, the path deviation in PathFollowing.
+    SplineTracking, the path deviation in PathFollowing. ``e_phi`` is the heading error to the
+    time-indexed reference in both tasks (in PathFollowing too: the reference's heading at the
+    reference clock, not the path tangent at the robot's projection, which the observation
+    gives as the path heading error).
 
     ``reward="bounded"`` (v1, the default): every per-step term lies in [0, 1]
     (:func:`robotino_gym.envs.core.bounded_reward_terms`):
@@ -214,10 +217,13 @@ _COMMON_DOC = """
     hovering until the time limit. In PathFollowing the per-step terms are paid by the path
     covered, not by the time spent: on the way, each is multiplied by ``h + p / 2`` with the pace
     ``p = min(delta s / (L dt / planned_time), 1)`` (1 at the planned mean speed or faster) and
-    ``h = 1/2`` within the planned time, 0 after it; once the robot has reached the end of the
-    path they are paid in full. Driving slower than planned thus earns less, not more, waiting
-    short of the goal after the planned time earns nothing, and ``completion`` pays for every
-    step saved.
+    ``h = 1/2`` while the reference clock is within the planned time, 0 after it; once the robot
+    has reached the end of the path they are paid in full. Driving slower than planned thus earns
+    less, not more, waiting short of the goal after the planned time earns nothing, and
+    ``completion`` pays for every step saved. (The residual action's ``a[3]`` sets the clock's
+    rate: an agent that slows the clock keeps ``h = 1/2`` past the planned time, and one that
+    stops it and waits still earns half of each step's terms until the time limit, less than
+    arriving, which ``completion`` pays.)
 
     ``reward="cost"`` (v0): ``tracking = -e / 0.02 m``, ``heading = -abs(e_phi) / 0.05 rad``,
     ``action_rate = -mean((a - a_prev)^2)``, ``progress = delta s / L``, ``time = -dt /
@@ -299,7 +305,11 @@ _COMMON_DOC = """
       agent stops at the goal (success 1.00). With v1, plain PPO agents succeed on every
       comparison and held-out episode and track within millimetres (README, Results). The
       task, observation and action are v0's; ``history`` and ``clean_fraction`` are new
-      options whose defaults change nothing.
+      options whose defaults change nothing. Known in v1 and kept, so that its agents' training
+      rewards stay reproducible (a later version would change them): PathFollowing's heading
+      term compares with the time-indexed reference's heading rather than the path tangent,
+      and its ``h`` follows the reference clock, which the residual action can slow, rather
+      than the time since the start.
     * v0: the cost reward; the ``forfeit`` term and PathFollowing's progress weight of 100
       (from 20) were added before the first release. Kept so that agents trained on it run
       unchanged (``gym.make`` warns that v1 exists).

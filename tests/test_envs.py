@@ -246,6 +246,18 @@ def test_a_misspelt_config_field_suggests_the_closest_name(kwargs, message):
             assert "render_mode" not in str(err.value)
 
 
+def test_a_misspelt_task_source_suggests_the_closest_name(tmp_path):
+    cases = [
+        ("example", "(did you mean 'examples'?)"),
+        ("lsf", "(did you mean 'llsf'?)"),
+        (str(tmp_path / "tracks.json"), "(no such file)"),
+    ]
+    for tasks, hint in cases:
+        with pytest.raises(ValueError, match="tasks must be one of") as err:
+            EnvConfig(tasks=tasks)
+        assert str(err.value).endswith(f"got {tasks!r} {hint}")
+
+
 def test_config_object_and_kwargs():
     env = SplineTrackingEnv(config=EnvConfig(dt=0.01), plant="kinematic")
     assert env.config.dt == 0.01 and env.config.plant == "kinematic"

@@ -387,9 +387,11 @@ class EnvConfig:
             if t in TASK_SOURCES:
                 return
             if not os.path.isfile(t):
+                close = difflib.get_close_matches(t, list(TASK_SOURCES), n=1)
+                hint = f"did you mean {close[0]!r}?" if close else "no such file"
                 raise ValueError(
                     f"tasks must be one of {list(TASK_SOURCES)}, a path to a track file or a "
-                    f"list of tracks; got {t!r} (no such file)"
+                    f"list of tracks; got {t!r} ({hint})"
                 )
         elif isinstance(t, os.PathLike):
             if not os.path.isfile(t):

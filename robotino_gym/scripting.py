@@ -5,6 +5,8 @@ One implementation each of what every script needs around its own work:
 * :func:`build_parser` / :func:`parse_dataclass`: a command line from an ``Args`` dataclass, one
   ``--option`` per field with the field's docstring as its help (CleanRL's layout);
   :func:`add_dataclass_options` puts a dataclass's options on a parser or an argument group;
+  :func:`script_description` a script's help text from its module docstring;
+* :func:`usage_errors`: a bad command line ends the script with one ``error:`` line;
 * :func:`git_info`, :func:`package_versions`, :func:`run_metadata`: what a result was made with;
 * :func:`canonical_env_id`, :func:`short_env_id`: the registered env ids and their short names;
 * :func:`pyplot`: matplotlib on a non-interactive backend;
@@ -18,16 +20,18 @@ from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import dataclasses
 import inspect
 import itertools
 import os
 import platform
+import re
 import subprocess
 import sys
 import time
 import types
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import Any, TypeVar, cast, get_args, get_origin, get_type_hints
@@ -166,6 +170,36 @@ def add_dataclass_options(
             options["required"] = True
             del options["default"]
         group.add_argument("--" + f.name.replace("_", "-"), dest=dest_prefix + f.name, **options)
+
+
+def script_description(doc: str | None, paragraphs: int | None = None) -> str:
+    """A script's ``--help`` description: the first ``paragraphs`` paragraphs of its module
+    docstring ``doc`` (all if ``None``), reST markup shown plain (````x```` and ``:mod:`x```
+    as ``x``, ``::`` as ``:``)."""
+    text = inspect.cleandoc(doc or "")
+    if paragraphs is not None:
+        text = "\n\n".join(text.split("\n\n")[:paragraphs])
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", text)
+    return re.sub(r"::$", ":", text.replace("``", "").replace("**", ""), flags=re.MULTILINE)
+
+
+#: Exit status of a bad command line (argparse's).
+USAGE_ERROR = 2
+
+
+@contextlib.contextmanager
+def usage_errors() -> Iterator[None]:
+    """A ``ValueError`` raised inside ends the script as argparse ends it on a bad option: one
+    line ``error: {message}`` on stderr, exit status :data:`USAGE_ERROR`.
+
+    Wrap only the checks of the command line and of what it names (files, folders, settings),
+    made before the work starts: a ``ValueError`` of a bug inside the work keeps its traceback.
+    """
+    try:
+        yield
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(USAGE_ERROR) from None
 
 
 def parse_dataclass(cls: type[T], argv: Sequence[str] | None, parser: argparse.ArgumentParser) -> T:

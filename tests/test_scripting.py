@@ -98,3 +98,30 @@ def test_write_json_is_whole_and_takes_numpy(tmp_path) -> None:
     scripting.write_json(path, {"x": np.float32(0.5), "n": np.int64(3), "v": np.arange(2)})
     assert json.loads(path.read_text()) == {"x": 0.5, "n": 3, "v": [0, 1]}
     assert [p.name for p in path.parent.iterdir()] == ["out.json"]
+
+
+def test_a_usage_error_is_one_line_and_status_2(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_info, scripting.usage_errors():
+        raise ValueError("episodes must be >= 1, got 0")
+    assert exit_info.value.code == scripting.USAGE_ERROR == 2
+    assert capsys.readouterr().err == "error: episodes must be >= 1, got 0\n"
+    with pytest.raises(KeyError), scripting.usage_errors():  # anything else: its traceback
+        raise KeyError("x")
+
+
+def test_a_script_description_is_its_docstring_as_text() -> None:
+    doc = r"""Do ``x`` with :mod:`robotino_gym.envs`::
+
+        python -m prog --a 1 \
+            --b 2
+
+    **Details.** See :func:`~robotino_gym.scripting.pyplot`.
+    """
+    text = scripting.script_description(doc)
+    assert text.splitlines()[:3] == [
+        "Do x with robotino_gym.envs:",
+        "",
+        "    python -m prog --a 1 \\",
+    ]
+    assert text.endswith("Details. See robotino_gym.scripting.pyplot.")
+    assert scripting.script_description(doc, 1) == "Do x with robotino_gym.envs:"

@@ -93,7 +93,8 @@ class Args:
     folder, or a train.train run folder (its best/ model, else final/); repeat to compare
     several policies. Default: baseline."""
     algo: str | None = field(default=None, metadata={"choices": tuple(ALGOS)})
-    """SB3 algorithm of the model policies; default: guessed from the path."""
+    """SB3 algorithm of the model policies; default: the one a model file records, else
+    guessed from the path."""
     env: str = field(default="SplineTracking-v1", metadata={"choices": ENV_NAMES})
     """Environment: SplineTracking-v1 or PathFollowing-v1 (v0: the same tasks with the earlier
     cost reward, for agents trained on it)."""

@@ -21,6 +21,7 @@ import json
 import logging
 import os
 import pickle
+import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -191,6 +192,29 @@ def guess_algo(path: str | os.PathLike[str]) -> str:
     return found.pop()
 
 
+def saved_algo(path: str | os.PathLike[str]) -> str | None:
+    """The algorithm of :data:`ALGOS` that saved the SB3 model at ``path``, read from the
+    policy class recorded in the file (PPO's actor-critic policies, SAC's, TD3's); ``None``
+    when the file records none of them (or is no SB3 model file)."""
+    sb3 = require("stable_baselines3")
+    from stable_baselines3.common.save_util import json_to_data
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            entry = json.loads(archive.read("data"))["policy_class"]
+        policy_class = json_to_data(json.dumps({"policy_class": entry}))["policy_class"]
+    except (OSError, ImportError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+    if not isinstance(policy_class, type):
+        return None
+    found = []
+    for name, cls in ALGOS.items():
+        policies = getattr(sb3, cls).policy_aliases.values()  # MlpPolicy, CnnPolicy, ...
+        if any(issubclass(policy_class, p) for p in policies):
+            found.append(name)
+    return found[0] if len(found) == 1 else None
+
+
 def load_policy(spec: str, env: Any, algo: str | None = None) -> Any:
     """A predictor (``predict(obs, state, episode_start, deterministic)``) for ``env``.
 
@@ -204,16 +228,26 @@ def load_policy(spec: str, env: Any, algo: str | None = None) -> Any:
         The environment the policy will act in: its action- and observation-defining settings
         (:data:`ACTION_MEANING_FIELDS`) and spaces are checked against the model's.
     algo:
-        ``"ppo"``, ``"sac"`` or ``"td3"``; default: guessed from the path (:func:`guess_algo`).
+        ``"ppo"``, ``"sac"`` or ``"td3"``; default: the one recorded in the model file
+        (:func:`saved_algo`), else guessed from the path (:func:`guess_algo`). One that
+        contradicts the file's record is refused.
     """
     if spec == "baseline":
         return CascadePolicy.for_env(env)
     path = resolve_model(spec).path
-    algo = guess_algo(path) if algo is None else algo.lower()
-    if algo not in ALGOS:
+    algo = None if algo is None else algo.lower()
+    if algo is not None and algo not in ALGOS:
         raise ValueError(f"algo must be one of {list(ALGOS)}, got {algo!r}")
     check_training_settings(spec, env, training_env_kwargs(path))
     sb3 = require("stable_baselines3")
+    saved = saved_algo(path)
+    if algo is None:
+        algo = saved or guess_algo(path)
+    elif saved is not None and algo != saved:
+        raise ValueError(
+            f"algo: policy {spec!r} was saved by {ALGOS[saved]}, not {ALGOS[algo]}; pass "
+            f"--algo {saved} (or leave --algo out: the model file names its algorithm)"
+        )
     model = getattr(sb3, ALGOS[algo]).load(str(path), device="cpu")
     expected = env.observation_space.shape
     if model.observation_space.shape != expected:

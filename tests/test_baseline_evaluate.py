@@ -440,3 +440,45 @@ def test_comparison_picture_labels_axes_with_units(tmp_path):
     assert all("_" not in title and "[" in ylabel for title, ylabel in pf + st)
     with pytest.raises(ValueError, match="env must name one of"):
         report.comparison_metrics("CartPole-v1")
+
+
+# ------------------------------------------------------------- models of train.train runs
+@pytest.fixture
+def trained_run(tmp_path):
+    """``trained_run(settings, algo="ppo", name=...)``: a train.train-like run folder whose
+    final/ model (untrained, plain twist action) records ``settings`` as its training's."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+
+    from baselines.saved_model import save_model
+
+    def make(settings, algo="ppo", name=None):
+        env = gym.make("robotino_gym/SplineTracking-v1", action="twist")
+        extra = {"n_steps": 64} if algo == "ppo" else {"buffer_size": 100}
+        model = getattr(sb3, saved_model.ALGOS[algo])(
+            "MlpPolicy", env, policy_kwargs={"net_arch": [8]}, seed=0, **extra
+        )
+        run = tmp_path / (name or f"SplineTracking-v1__{algo}__0__{len(list(tmp_path.iterdir()))}")
+        save_model(model, run / "final" / "model.zip", {"action": "twist", **settings})
+        return run
+
+    return make
+
+
+def test_a_model_file_names_its_algorithm(trained_run, tmp_path):
+    import gymnasium as gym
+
+    ppo = trained_run({})
+    assert saved_model.saved_algo(ppo / "final" / "model.zip") == "ppo"
+    for algo in ("sac", "td3"):
+        run = trained_run({}, algo=algo, name=f"agent_{algo}")  # a path that names no algo
+        assert saved_model.saved_algo(run / "final" / "model.zip") == algo
+    empty = tmp_path / "empty.zip"
+    empty.write_bytes(b"")
+    assert saved_model.saved_algo(empty) is None
+    env = gym.make("robotino_gym/SplineTracking-v1", action="twist", tasks="examples")
+    # without algo the file's record is used, whatever the path says
+    assert type(saved_model.load_policy(str(tmp_path / "agent_sac"), env)).__name__ == "SAC"
+    # before: AttributeError: 'ActorCriticPolicy' object has no attribute 'actor'
+    with pytest.raises(ValueError, match=r"^algo: .* was saved by PPO, not SAC; pass --algo ppo"):
+        saved_model.load_policy(str(ppo), env, "sac")

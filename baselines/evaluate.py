@@ -15,6 +15,7 @@ evaluates best/ if there is one, else final/) runs with the env settings it was 
 (its env_kwargs.json) unless told otherwise: --plant, --disturbances and --env-kwargs fields
 that set only the evaluation's conditions (the plant and the disturbances) are applied and
 printed; --env-kwargs that contradict an action- or observation-defining setting are refused.
+Every policy is loaded in its env before anything is written.
 
 Each run writes into its own folder: --out DIR, or results/{env}__{tracks}__{time} by default.
 A folder that already holds results is refused unless --resume (run only the episodes missing
@@ -39,6 +40,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
+
 from baselines import report
 from baselines.rollout import (
     TRACK_SOURCES,
@@ -52,6 +55,7 @@ from baselines.saved_model import (
     ALGOS,
     EVALUATION_FIELDS,
     TRAINING_ONLY_FIELDS,
+    load_policy,
     resolve_model,
     training_env_kwargs,
 )
@@ -216,6 +220,17 @@ def env_setting(
     return Setting(kwargs, trained, changed, note)
 
 
+def check_policies(args: Args, env_id: str, settings: Sequence[Setting]) -> None:
+    """Load every policy in an env of its settings, then close both: bad env settings, a
+    model that does not fit them or a wrong ``--algo`` are refused before anything runs."""
+    for spec, setting in zip(args.policy, settings, strict=True):
+        env = gym.make(env_id, **setting.env_kwargs)
+        try:
+            load_policy(spec, env, args.algo)
+        finally:
+            env.close()
+
+
 # ============================================================================ output folder
 def output_folder(args: Args, env_id: str, tracks: str) -> Path:
     """The run's folder: ``--out`` (refused if it holds results, unless ``--resume`` or
@@ -239,14 +254,15 @@ def output_folder(args: Args, env_id: str, tracks: str) -> Path:
 
 
 def _claim_folder(out: Path, args: Args, settings: Sequence[Setting]) -> None:
-    """Record the run's settings in ``out`` (a resumed run must have the same)."""
+    """Record the run's settings in ``out`` (a resumed run with episodes must have the
+    same)."""
     mine = {
         "args": {k: v for k, v in dataclasses.asdict(args).items() if k not in SESSION_OPTIONS},
         "env_kwargs": [s.env_kwargs for s in settings],
     }
     mine = json.loads(json.dumps(mine, default=str))
     path = out / SETTINGS_FILE
-    if args.resume and path.is_file():
+    if args.resume and path.is_file() and (out / RECORDS_FILE).is_file():
         before = json.loads(path.read_text())
         if before != mine:
             changed = sorted(
@@ -262,9 +278,11 @@ def _claim_folder(out: Path, args: Args, settings: Sequence[Setting]) -> None:
 
 
 def _results_in(folder: Path) -> list[Path]:
+    """The files of ``folder`` that hold measurements (its settings.json alone does not: a
+    run stopped before its first episode leaves nothing to keep)."""
     if not folder.is_dir():
         return []
-    names = (RECORDS_FILE, SETTINGS_FILE, "results.json", "ablation.json")
+    names = (RECORDS_FILE, "results.json", "ablation.json")
     return sorted(
         p for p in folder.iterdir() if p.is_file() and (p.name in names or p.suffix == ".png")
     )
@@ -325,6 +343,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         for line in (setting.note, setting.describe(label)):
             if line:
                 log.info("%s", line)
+    check_policies(args, env_id, settings)
     out = output_folder(args, env_id, tracks_spec)
     _claim_folder(out, args, settings)
     records_path = out / RECORDS_FILE

@@ -482,3 +482,35 @@ def test_a_model_file_names_its_algorithm(trained_run, tmp_path):
     # before: AttributeError: 'ActorCriticPolicy' object has no attribute 'actor'
     with pytest.raises(ValueError, match=r"^algo: .* was saved by PPO, not SAC; pass --algo ppo"):
         saved_model.load_policy(str(ppo), env, "sac")
+
+
+def test_a_refused_start_leaves_no_folder(tmp_path, monkeypatch, short_track_file):
+    monkeypatch.chdir(tmp_path)
+    argv = ["--tracks", str(short_track_file), "--episodes", "1", "--no-plots", "--no-progress"]
+    out = tmp_path / "x" / "o1"
+    with pytest.raises(ValueError, match=r"unknown config field 'plnt' \(did you mean 'plant'"):
+        evaluate.main([*argv, "--out", str(out), "--env-kwargs", '{"plnt": "motor"}'])
+    with pytest.raises(ValueError, match="unknown config field"):
+        evaluate.main([*argv, "--env-kwargs", '{"plnt": "motor"}'])
+    assert not (tmp_path / "x").exists() and not (tmp_path / "results").exists()
+    # before: refused as "already holds results (settings.json)"
+    result = evaluate.main([*argv, "--out", str(out), "--env-kwargs", '{"plant": "motor"}'])
+    assert result["plant"] == "motor"
+    # a run stopped before its first episode leaves only settings.json: nothing to keep
+    (out / evaluate.RECORDS_FILE).unlink()
+    (out / "results.json").unlink()
+    evaluate.main([*argv, "--out", str(out)])
+    assert {r["key"] for r in rollout.read_records(out / evaluate.RECORDS_FILE)} == {
+        rollout.read_records(out / evaluate.RECORDS_FILE)[0]["key"]
+    }
+    with pytest.raises(ValueError, match=r"already holds results \(episodes\.jsonl"):
+        evaluate.main([*argv, "--out", str(out), "--plant", "kinematic"])
+
+
+def test_a_wrong_algo_is_refused_before_anything_runs(trained_run, tmp_path):
+    ppo = trained_run({})
+    out = tmp_path / "out"
+    argv = ["--policy", str(ppo), "--tracks", "examples", "--out", str(out), "--no-plots"]
+    with pytest.raises(ValueError, match=r"^algo: .* was saved by PPO, not SAC; pass --algo ppo"):
+        evaluate.main([*argv, "--algo", "sac"])
+    assert not out.exists()

@@ -15,6 +15,9 @@ evaluates best/ if there is one, else final/) runs with the env settings it was 
 (its env_kwargs.json) unless told otherwise: --plant, --disturbances and --env-kwargs fields
 that set only the evaluation's conditions (the plant and the disturbances) are applied and
 printed; --env-kwargs that contradict an action- or observation-defining setting are refused.
+Several policies are compared under the same conditions (plant, disturbances, runs per track,
+tracks, seeds): policies whose own settings would give different ones are refused unless the
+command sets them (e.g. --disturbances realistic), which then holds for all of them alike.
 Every policy is loaded in its env before anything is written.
 
 Each run writes into its own folder: --out DIR, or results/{env}__{tracks}__{time} by default.
@@ -59,7 +62,7 @@ from baselines.saved_model import (
     resolve_model,
     training_env_kwargs,
 )
-from robotino_gym.envs.config import DISTURBANCE_ITEMS, NONE, PLANTS, REALISTIC
+from robotino_gym.envs.config import DISTURBANCE_ITEMS, NONE, PLANTS, REALISTIC, EnvConfig
 from robotino_gym.io import atomic_write_json
 from robotino_gym.scripting import (
     ENV_NAMES,
@@ -220,6 +223,56 @@ def env_setting(
     return Setting(kwargs, trained, changed, note)
 
 
+def conditions(
+    env_id: str, env_kwargs: Mapping[str, Any], episodes: int | None, tracks: str, ablation: bool
+) -> dict[str, Any]:
+    """The conditions a policy with ``env_kwargs`` would be evaluated under, resolved: plant,
+    disturbances (the preset with its item overrides; not with ``ablation``, whose rows set
+    them) and runs per track (``episodes``, else the default for ``tracks``). Tracks and
+    seeds come from the command, alike for every policy.
+
+    Raises ``ValueError`` naming the field for settings the env refuses."""
+    fixed = gym.spec(canonical_env_id(env_id)).kwargs  # the env version's own defaults
+    config = EnvConfig.from_kwargs(**{**fixed, **env_kwargs})
+    found: dict[str, Any] = {"plant": config.plant}
+    if not ablation:
+        found["disturbances"] = config.resolved_disturbances
+    found["runs per track"] = episodes or default_episodes(tracks, env_kwargs)
+    return found
+
+
+def check_same_conditions(
+    labels: Sequence[str], settings: Sequence[Setting], found: Sequence[Mapping[str, Any]]
+) -> None:
+    """Refuse policies that would be evaluated under different conditions (see
+    :func:`conditions`), naming each one's and the options that choose them for all."""
+    differ = [k for k in found[0] if any(f[k] != found[0][k] for f in found[1:])]
+    if not differ:
+        return
+    described = []
+    for label, setting, f in zip(labels, settings, found, strict=True):
+        parts = [f"plant {f['plant']}"]
+        if "disturbances" in f:
+            kw = setting.env_kwargs
+            items = [f"{k}={json.dumps(kw[k])}" for k in DISTURBANCE_ITEMS if kw.get(k) is not None]
+            parts.append(f"disturbances {' + '.join([kw['disturbances'], *items])}")
+        parts.append(f"{f['runs per track']} run(s) per track")
+        described.append(f"{label}: {', '.join(parts)}")
+    choices = []
+    if "plant" in differ:
+        choices.append(" or ".join(sorted({f"--plant {f['plant']}" for f in found})))
+    if "disturbances" in differ:
+        presets = [s.env_kwargs["disturbances"] for s in settings]
+        choices.append(" or ".join(f"--disturbances {p}" for p in dict.fromkeys(presets)))
+    elif "runs per track" in differ:
+        choices.append(f"--episodes {max(f['runs per track'] for f in found)}")
+    raise ValueError(
+        f"the policies would be compared under different conditions ({', '.join(differ)}): "
+        f"{'; '.join(described)}; several policies are evaluated under the same conditions, "
+        f"so choose them for all, e.g. pass {', '.join(choices)}"
+    )
+
+
 def check_policies(args: Args, env_id: str, settings: Sequence[Setting]) -> None:
     """Load every policy in an env of its settings, then close both: bad env settings, a
     model that does not fit them or a wrong ``--algo`` are refused before anything runs."""
@@ -343,12 +396,17 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         for line in (setting.note, setting.describe(label)):
             if line:
                 log.info("%s", line)
+    found = [
+        conditions(env_id, s.env_kwargs, args.episodes, tracks_spec, args.ablation)
+        for s in settings
+    ]
+    check_same_conditions(labels, settings, found)
     check_policies(args, env_id, settings)
     out = output_folder(args, env_id, tracks_spec)
     _claim_folder(out, args, settings)
     records_path = out / RECORDS_FILE
     first = settings[0].env_kwargs
-    episodes = args.episodes or default_episodes(tracks_spec, first)
+    episodes = found[0]["runs per track"]
     common = {
         "env": env_id,
         "tracks_source": tracks_spec,

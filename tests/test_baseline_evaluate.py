@@ -514,3 +514,81 @@ def test_a_wrong_algo_is_refused_before_anything_runs(trained_run, tmp_path):
     with pytest.raises(ValueError, match=r"^algo: .* was saved by PPO, not SAC; pass --algo ppo"):
         evaluate.main([*argv, "--algo", "sac"])
     assert not out.exists()
+
+
+# ------------------------------------------------ several policies, one set of conditions
+def test_policies_with_different_conditions_are_refused_before_anything_runs(
+    trained_run, tmp_path, short_track_file
+):
+    realistic = trained_run({"disturbances": "realistic", "clean_fraction": 0.5})
+    out = tmp_path / "out"
+    argv = ["--policy", "baseline", "--policy", str(realistic), "--tracks", str(short_track_file)]
+    argv += ["--out", str(out), "--no-plots", "--no-progress"]
+    with pytest.raises(ValueError) as refused:
+        evaluate.main(argv)
+    # before: the baseline ran without disturbances, the agent with its realistic ones
+    message = str(refused.value)
+    assert "different conditions (disturbances, runs per track)" in message
+    assert "baseline: plant first_order, disturbances none, 1 run(s) per track" in message
+    assert "/final: plant first_order, disturbances realistic, 10 run(s) per track" in message
+    assert "pass --disturbances none or --disturbances realistic" in message
+    assert "\n" not in message
+    assert not out.exists()
+    # chosen by the command, the conditions hold for both
+    result = evaluate.main([*argv, "--disturbances", "realistic", "--episodes", "2"])
+    baseline, agent = result["policies"]
+    for summary in (baseline, agent):
+        assert summary["env_kwargs"]["disturbances"] == "realistic"
+        assert summary["plant"] == "first_order" and summary["episodes_per_track"] == 2
+        assert summary["tracks"][0]["seeds"] == [0, 1]
+    assert agent["env_kwargs"]["action"] == "twist"  # the agent's own action stays
+    records = rollout.read_records(out / evaluate.RECORDS_FILE)
+    assert sorted((r["policy"], r["seed"]) for r in records) == sorted(
+        (p, s) for p in ("baseline", agent["policy"]) for s in (0, 1)
+    )
+    # the default runs per track follow the common conditions: 10 with disturbances
+    args = evaluate.parse_args([*argv, "--env-kwargs", '{"disturbances": "realistic"}'])
+    tasks, _ = rollout.track_source(str(short_track_file))
+    found = [
+        evaluate.conditions(
+            "robotino_gym/SplineTracking-v1",
+            evaluate.env_setting(args, spec, tasks).env_kwargs,
+            None,
+            str(short_track_file),
+            ablation=False,
+        )
+        for spec in args.policy
+    ]
+    assert found[0] == found[1] and found[0]["runs per track"] == 10
+
+
+def test_disturbance_items_and_plants_count_as_conditions(trained_run, tmp_path):
+    late = trained_run({"disturbances": "realistic", "latency_steps": 0})
+    plain = trained_run({"disturbances": "realistic"})
+    kinematic = trained_run({"plant": "kinematic"})
+    argv = ["--tracks", "examples", "--episodes", "1", "--no-plots", "--no-progress"]
+    argv += ["--out", str(tmp_path / "out")]
+    with pytest.raises(ValueError, match="different conditions") as refused:
+        evaluate.main(["--policy", str(late), "--policy", str(plain), *argv])
+    assert "disturbances realistic + latency_steps=0, 1 run(s) per track" in str(refused.value)
+    assert "pass --disturbances realistic" in str(refused.value)
+    with pytest.raises(ValueError, match=r"\(plant\).*pass --plant first_order or --plant "):
+        evaluate.main(["--policy", "baseline", "--policy", str(kinematic), *argv])
+    # the same resolved disturbances are the same conditions, however they are written
+    explicit = trained_run({"disturbances": "realistic", "latency_steps": 1})  # its value
+    args = evaluate.parse_args([])
+    tasks, _ = rollout.track_source("examples")
+    settings = [evaluate.env_setting(args, str(run), tasks) for run in (plain, explicit)]
+    assert settings[0].env_kwargs != settings[1].env_kwargs
+    found = [
+        evaluate.conditions("SplineTracking-v1", s.env_kwargs, None, "examples", ablation=False)
+        for s in settings
+    ]
+    assert found[0] == found[1]
+    evaluate.check_same_conditions(["plain", "explicit"], settings, found)  # not refused
+    # an ablation sets the disturbances of each row itself: only the plant must agree
+    assert evaluate.conditions(
+        "SplineTracking-v1", {"disturbances": "none"}, 1, "thesis", ablation=True
+    ) == evaluate.conditions(
+        "SplineTracking-v1", {"disturbances": "realistic"}, 1, "thesis", ablation=True
+    )

@@ -55,6 +55,7 @@ from baselines.rollout import (
     track_source,
 )
 from baselines.saved_model import (
+    ACTION_MEANING_FIELDS,
     ALGOS,
     EVALUATION_FIELDS,
     TRAINING_ONLY_FIELDS,
@@ -237,8 +238,27 @@ def conditions(
     found: dict[str, Any] = {"plant": config.plant}
     if not ablation:
         found["disturbances"] = config.resolved_disturbances
+    for f in dataclasses.fields(config):
+        if f.name not in NOT_CONDITIONS:
+            found[f.name] = getattr(config, f.name)
     found["runs per track"] = episodes or default_episodes(tracks, env_kwargs)
     return found
+
+
+#: EnvConfig fields that are not conditions of an evaluation (:func:`conditions`): the tasks
+#: (the command's), the plant and disturbances (compared resolved), what a policy's actions
+#: and observations mean (its own; but ``max_deviation``, which also ends an episode, is a
+#: condition), the reward (no metric reads it), training-only fields and the render mode.
+NOT_CONDITIONS = frozenset(
+    {"tasks", "plant", "disturbances", *DISTURBANCE_ITEMS, "reward", "reward_weights"}
+    | {"render_mode", *TRAINING_ONLY_FIELDS}
+    | set(ACTION_MEANING_FIELDS) - {"max_deviation"}
+)
+
+
+#: The conditions every policy's description lists (:func:`check_same_conditions`); others
+#: are listed where they differ.
+_SHOWN = ("plant", "disturbances", "runs per track")
 
 
 def check_same_conditions(
@@ -256,6 +276,7 @@ def check_same_conditions(
             kw = setting.env_kwargs
             items = [f"{k}={json.dumps(kw[k])}" for k in DISTURBANCE_ITEMS if kw.get(k) is not None]
             parts.append(f"disturbances {' + '.join([kw['disturbances'], *items])}")
+        parts += [f"{k} {json.dumps(f[k])}" for k in differ if k not in _SHOWN]
         parts.append(f"{f['runs per track']} run(s) per track")
         described.append(f"{label}: {', '.join(parts)}")
     choices = []
@@ -266,6 +287,10 @@ def check_same_conditions(
         choices.append(" or ".join(f"--disturbances {p}" for p in dict.fromkeys(presets)))
     elif "runs per track" in differ:
         choices.append(f"--episodes {max(f['runs per track'] for f in found)}")
+    fields = [k for k in differ if k not in _SHOWN]
+    if fields:
+        example = {k: found[0][k] for k in fields}
+        choices.append(f"--env-kwargs '{json.dumps(example)}' (or the other policies' values)")
     raise ValueError(
         f"the policies would be compared under different conditions ({', '.join(differ)}): "
         f"{'; '.join(described)}; several policies are evaluated under the same conditions, "

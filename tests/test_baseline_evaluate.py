@@ -562,6 +562,37 @@ def test_policies_with_different_conditions_are_refused_before_anything_runs(
     assert found[0] == found[1] and found[0]["runs per track"] == 10
 
 
+def test_settings_that_decide_an_episode_count_as_conditions(trained_run, tmp_path):
+    """A model trained with another goal tolerance or deviation limit would be graded by other
+    rules than the baseline: refused, naming the field and its values; set for every policy by
+    the command, they are the same conditions."""
+    loose = trained_run({"goal_tolerance": 0.05, "max_deviation": 0.3})
+    argv = ["--policy", "baseline", "--policy", str(loose), "--tracks", "examples"]
+    argv += ["--episodes", "1", "--no-plots", "--no-progress", "--out", str(tmp_path / "out")]
+    with pytest.raises(ValueError) as refused:
+        evaluate.main(argv)
+    message = str(refused.value)
+    assert "different conditions (max_deviation, goal_tolerance)" in message
+    assert "max_deviation 0.25, goal_tolerance 0.01" in message.split("; ")[0]
+    assert "max_deviation 0.3, goal_tolerance 0.05" in message
+    assert """--env-kwargs '{"max_deviation": 0.25, "goal_tolerance": 0.01}'""" in message
+    args = evaluate.parse_args([*argv, "--env-kwargs", json.dumps(
+        {"goal_tolerance": 0.05, "max_deviation": 0.3})])  # fmt: skip
+    tasks, _ = rollout.track_source("examples")
+    settings = [evaluate.env_setting(args, spec, tasks) for spec in args.policy]
+    found = [
+        evaluate.conditions("SplineTracking-v1", s.env_kwargs, 1, "examples", ablation=False)
+        for s in settings
+    ]
+    evaluate.check_same_conditions(["baseline", "loose"], settings, found)  # not refused
+    # the reward is not a condition: no metric reads it
+    cost = trained_run({"reward": "cost"})
+    settings = [evaluate.env_setting(evaluate.parse_args([]), str(cost), tasks)]
+    assert evaluate.conditions(
+        "SplineTracking-v1", settings[0].env_kwargs, 1, "examples", ablation=False
+    ) == evaluate.conditions("SplineTracking-v1", {}, 1, "examples", ablation=False)
+
+
 def test_disturbance_items_and_plants_count_as_conditions(trained_run, tmp_path):
     late = trained_run({"disturbances": "realistic", "latency_steps": 0})
     plain = trained_run({"disturbances": "realistic"})

@@ -16,7 +16,8 @@ evaluates best/ if there is one, else final/) runs with the env settings it was 
 that set only the evaluation's conditions (the plant and the disturbances) are applied and
 printed; --env-kwargs that contradict an action- or observation-defining setting are refused.
 Several policies are compared under the same conditions (plant, disturbances, runs per track,
-tracks, seeds): policies whose own settings would give different ones are refused unless the
+tracks, seeds, and the settings that grade an episode, such as goal_tolerance and
+max_deviation): policies whose own settings would give different ones are refused unless the
 command sets them (e.g. --disturbances realistic), which then holds for all of them alike.
 Every policy is loaded in its env before anything is written.
 

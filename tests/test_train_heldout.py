@@ -157,7 +157,9 @@ def test_clearance_on_the_default_layout() -> None:
     assert all(keeps_clearance(t) for t in validation_tracks())
 
 
-def test_runs_without_an_enumerable_pool_are_refused(tmp_path: Path) -> None:
+def test_runs_without_an_enumerable_pool_are_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     zero = _run(tmp_path, "zero", task_pool=0)
     with pytest.raises(ValueError, match=r"task_pool 0.*cannot be enumerated"):
         ho.run_pool(zero)
@@ -170,9 +172,14 @@ def test_runs_without_an_enumerable_pool_are_refused(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"no config\.yml"):
         ho.run_pool(tmp_path)
     out = tmp_path / "heldout.json"
-    with pytest.raises(ValueError, match="task_pool 0"):
+    with pytest.raises(SystemExit) as exit_info:  # the command line: one line, no traceback
         ho.main(["--runs", str(zero), "--tasks", "1", "--out", str(out)])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: runs: ") and "task_pool 0" in err and len(err.splitlines()) == 1
     assert not out.exists()
+    with pytest.raises(ValueError, match=r"runs: run folder .* has no config\.yml"):
+        ho.check(ho.Args(runs=[str(tmp_path)], out=str(out)))
 
 
 def test_default_pool_above_16_envs(tmp_path: Path) -> None:

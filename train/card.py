@@ -1,4 +1,4 @@
-"""Agent cards: what a shipped agent is, how it was trained, and the figures it claims.
+r"""Agent cards: what a shipped agent is, how it was trained, and the figures it claims.
 
     python -m train.card --folder runs/pf_residual/PathFollowing-v0__ppo__0__1734100000 \
         --model final --ship ppo_residual_pathfollowing
@@ -73,7 +73,9 @@ from robotino_gym.scripting import (
     canonical_env_id,
     git_info,
     parse_dataclass,
+    script_description,
     short_env_id,
+    usage_errors,
 )
 from train.run_folder import CONFIG_FILE, META_FILE, STATS_FILE
 
@@ -219,7 +221,8 @@ class Args:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:
-    return parse_dataclass(Args, argv, build_parser(Args, "python -m train.card"))
+    parser = build_parser(Args, "python -m train.card", script_description(__doc__))
+    return parse_dataclass(Args, argv, parser)
 
 
 # ============================================================================ claims
@@ -750,7 +753,5 @@ def main(argv: Sequence[str] | None = None) -> Path:
 
 
 if __name__ == "__main__":
-    try:
+    with usage_errors():  # bad settings: the message, not a traceback
         main()
-    except ValueError as exc:  # bad settings: the message, not a traceback
-        raise SystemExit(f"error: {exc}") from None

@@ -1,4 +1,4 @@
-"""Held-out LLSF tasks: random planned transport tasks that none of the given runs trained on.
+r"""Held-out LLSF tasks: random planned transport tasks that none of the given runs trained on.
 
     python -m train.heldout --runs runs/SplineTracking-v1__ppo__* --tasks 200 \
         --out runs/heldout.json
@@ -53,7 +53,12 @@ from robotino_gym.field.validation import (
     packaged_paths,
     round_waypoints,
 )
-from robotino_gym.scripting import build_parser, parse_dataclass
+from robotino_gym.scripting import (
+    build_parser,
+    parse_dataclass,
+    script_description,
+    usage_errors,
+)
 from train.run_folder import RunConfig
 from train.vec_env import make_vec
 
@@ -93,7 +98,8 @@ class Args:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:
-    return parse_dataclass(Args, argv, build_parser(Args, "python -m train.heldout"))
+    parser = build_parser(Args, "python -m train.heldout", script_description(__doc__))
+    return parse_dataclass(Args, argv, parser)
 
 
 # ---------------------------------------------------------------------------- pools
@@ -156,7 +162,30 @@ def run_pool(run: str | Path) -> RunPool:
         0, or a session on single envs); the message names the run.
     """
     path = Path(run)
-    cfg = RunConfig.load(path)
+    cfg, pool, sessions = pool_settings(path)
+    env = make_vec(cfg.env_id, cfg.env_kwargs, cfg.n_envs, cfg.seed, "native", task_pool=pool)
+    try:
+        env.reset()
+        native: Any = env.unwrapped  # the SB3 adapter of robotino_gym's batch env
+        episodes = native.env.core.tables.episodes[:pool]
+        paths = tuple(np.array(ep.path.waypoints, dtype=float) for ep in episodes)
+    finally:
+        env.close()
+    return RunPool(path, cfg.env_id, cfg.seed, cfg.n_envs, pool, sessions, paths)
+
+
+def _load(run: str | Path) -> RunConfig:
+    try:
+        return RunConfig.load(run)
+    except ValueError as exc:
+        raise ValueError(f"runs: {exc}") from None
+
+
+def pool_settings(run: str | Path) -> tuple[RunConfig, int, int]:
+    """``(config, task pool, native sessions)`` of a run whose pool :func:`run_pool` can
+    rebuild; raises ``ValueError`` as :func:`run_pool` does, without building anything."""
+    path = Path(run)
+    cfg = _load(path)
     pool = resolved_task_pool(cfg)
     vec_env = cfg.args.get("vec_env", "native")
     sessions, single = _sessions(path)
@@ -173,15 +202,7 @@ def run_pool(run: str | Path) -> RunPool:
             f"runs: {str(path)!r} trained with {why}: a fresh task at every reset, so its "
             "training tasks cannot be enumerated and no task can be held out from them"
         )
-    env = make_vec(cfg.env_id, cfg.env_kwargs, cfg.n_envs, cfg.seed, "native", task_pool=pool)
-    try:
-        env.reset()
-        native: Any = env.unwrapped  # the SB3 adapter of robotino_gym's batch env
-        episodes = native.env.core.tables.episodes[:pool]
-        paths = tuple(np.array(ep.path.waypoints, dtype=float) for ep in episodes)
-    finally:
-        env.close()
-    return RunPool(path, cfg.env_id, cfg.seed, cfg.n_envs, pool, sessions, paths)
+    return cfg, pool, sessions
 
 
 def task_settings(runs: Sequence[str | Path]) -> tuple[str, dict[str, Any]]:
@@ -190,7 +211,7 @@ def task_settings(runs: Sequence[str | Path]) -> tuple[str, dict[str, Any]]:
     settings: dict[str, dict[str, Any]] = {}
     env_id = None
     for run in runs:
-        cfg = RunConfig.load(run)
+        cfg = _load(run)
         env_id = env_id or cfg.env_id
         settings[str(run)] = {k: cfg.env_kwargs[k] for k in TASK_KEYS if k in cfg.env_kwargs}
     distinct = {repr(sorted(s.items())) for s in settings.values()}
@@ -320,13 +341,28 @@ def draw_heldout(
 
 
 # ---------------------------------------------------------------------------- command line
-def heldout(args: Args) -> tuple[Path, list[RunPool], Draw]:
-    """Rebuild the runs' pools, draw the held-out tasks and write them to ``args.out``."""
+def check(args: Args) -> None:
+    """Check ``args`` and the runs they name before any pool is rebuilt or task drawn.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument at fault.
+    """
     if not args.runs:
         raise ValueError("runs: give at least one run folder")
     if not args.out:
         raise ValueError("out must be a file path, got an empty string")
     check_counts(args.tasks, args.seed, args.max_draws)
+    task_settings(args.runs)
+    for run in args.runs:
+        pool_settings(run)
+
+
+def heldout(args: Args) -> tuple[Path, list[RunPool], Draw]:
+    """Rebuild the runs' pools, draw the held-out tasks and write them to ``args.out``; bad
+    arguments raise ``ValueError`` (:func:`check`) first."""
+    check(args)
     env_id, settings = task_settings(args.runs)
     pools = [run_pool(run) for run in args.runs]
     pooled = PathSet()
@@ -354,7 +390,12 @@ def heldout(args: Args) -> tuple[Path, list[RunPool], Draw]:
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
-    return heldout(parse_args(argv))[0]
+    """Draw as the command line ``argv`` says; a bad argument ends it with one ``error:`` line
+    (exit status 2) before any work."""
+    args = parse_args(argv)
+    with usage_errors():
+        check(args)
+    return heldout(args)[0]
 
 
 if __name__ == "__main__":

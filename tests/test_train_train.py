@@ -423,3 +423,60 @@ def test_train_says_when_the_budget_is_rounded_up(
     assert "timesteps: 600 is not a whole number of rollouts (500 steps" in out
     assert "training runs to 1000" in out
     assert json.loads((run / "train_stats.json").read_text())["timesteps"] == 1000
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--n-envs", "-1"], "error: n_envs must be >= 1, got -1"),
+        (["--n-envs", "0"], "error: n_envs must be >= 1, got 0"),  # not the config's
+        (["--env", "CartPole-v1"], "error: env must be one of"),
+        (["--config", "nope.yml"], "error: config: no file 'nope.yml'"),
+        (["--hyperparams", '{"learnin_rate": 1}'], "error: hyperparameters ['learnin_rate']"),
+        (["--env-kwargs", '{"actoin": "twist"}'], "error: env_kwargs: unknown config field"),
+        (["--eval-tasks", "nope.json"], "error: eval_tasks: tasks must be one of"),
+        (["--resume", "nope"], "error: resume: run folder 'nope' has no config.yml"),
+        (["--task-pool", "4", "--vec-env", "dummy"], "error: task_pool must be"),
+    ],
+)
+def test_a_bad_command_line_is_one_error_line(
+    argv: list[str],
+    message: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        tt.main([*argv, "--timesteps", "1000"] if "--timesteps" not in argv else argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith(message) and len(err.splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []  # refused before the run folder is made
+
+
+def test_an_error_inside_training_keeps_its_traceback(
+    files: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def broken(*args: object, **kwargs: object) -> None:
+        raise ValueError("a bug")
+
+    monkeypatch.setattr(tt, "make_vec", broken)
+    argv = ["--config", str(files["ppo"]), "--env", "SplineTracking-v0", "--run-dir", str(tmp_path)]
+    with pytest.raises(ValueError, match="a bug"):
+        tt.main([*argv, "--eval-tasks", str(files["track"]), "--progress-bar", "off"])
+
+
+@pytest.mark.parametrize("name", ["train", "compare", "heldout", "card"])
+def test_help_says_what_the_script_does(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    import importlib
+
+    module = importlib.import_module(f"train.{name}")
+    with pytest.raises(SystemExit) as exit_info:
+        module.parse_args(["--help"])
+    assert exit_info.value.code == 0
+    text = capsys.readouterr().out
+    description = text.split("\n\n")[1]  # after the usage lines
+    assert description == module.__doc__.splitlines()[0].replace("``", "")
+    assert "docstrings are the help" not in text and "``" not in text and ":mod:" not in text
+    assert f"python -m train.{name} --" in text  # the usage examples, their lines unjoined

@@ -54,7 +54,7 @@ from robotino_gym.envs import EnvConfig
 from robotino_gym.envs.config import TASK_SOURCES
 from robotino_gym.io import atomic_path, atomic_write_text
 from robotino_gym.scripting import canonical_env_id, new_folder, short_env_id
-from train.zoo import ALGOS, CONFIG_DIR, load_hyperparams, normalize_kwargs
+from train.zoo import ALGOS, CONFIG_DIR, check_hyperparams, load_hyperparams, normalize_kwargs
 
 
 class RunArgs(Protocol):
@@ -107,19 +107,26 @@ class RunConfig:
         env_id = canonical_env_id(args.env)
         config = args.config or CONFIG_DIR / f"{args.algo}.yml"
         raw = load_hyperparams(config, env_id) | dict(args.hyperparams)
-        n_envs = int(args.n_envs or raw.pop("n_envs", 1))
+        n_envs = int(raw.pop("n_envs", 1) if args.n_envs is None else args.n_envs)
         raw.pop("n_envs", None)
-        total = int(args.timesteps or float(raw.pop("n_timesteps")))
+        if args.timesteps is None and "n_timesteps" not in raw:
+            raise ValueError(f"timesteps: config {str(config)!r} gives no n_timesteps")
+        total = int(float(raw.pop("n_timesteps")) if args.timesteps is None else args.timesteps)
         raw.pop("n_timesteps", None)
+        for name, value in (("n_envs", n_envs), ("timesteps", total)):
+            if value < 1:
+                raise ValueError(f"{name} must be >= 1, got {value}")
         env_kwargs = dict(raw.pop("env_kwargs", None) or {}) | dict(args.env_kwargs)
         eval_tasks = args.eval_tasks
         if eval_tasks not in TASK_SOURCES and Path(eval_tasks).is_file():
             eval_tasks = str(Path(eval_tasks).resolve())  # usable from any working directory
         eval_env_kwargs = env_kwargs | {"tasks": eval_tasks}
-        EnvConfig.from_kwargs(**env_kwargs)  # fail now, not in a worker
-        EnvConfig.from_kwargs(**eval_env_kwargs)
-        if n_envs < 1 or total < 1:
-            raise ValueError(f"n_envs and timesteps must be >= 1, got {n_envs} and {total}")
+        for name, kwargs in (("env_kwargs", env_kwargs), ("eval_tasks", eval_env_kwargs)):
+            try:
+                EnvConfig.from_kwargs(**kwargs)  # fail now, not in a worker
+            except ValueError as exc:
+                raise ValueError(f"{name}: {exc}") from None
+        check_hyperparams(args.algo, raw)  # fail now, not once the envs are built
         return cls(
             algo=args.algo,
             env_id=env_id,

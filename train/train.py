@@ -1,4 +1,4 @@
-"""Train a stable-baselines3 agent (PPO, SAC or TD3) on a robotino_gym environment.
+r"""Train a stable-baselines3 agent (PPO, SAC or TD3) on a robotino_gym environment.
 
     python -m train.train --algo ppo --env SplineTracking-v1 \
         --env-kwargs '{"disturbances": "realistic"}' --timesteps 300000 --seed 0
@@ -39,7 +39,14 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from baselines.saved_model import save_model
-from robotino_gym.scripting import build_parser, parse_dataclass, run_metadata, write_json
+from robotino_gym.scripting import (
+    build_parser,
+    parse_dataclass,
+    run_metadata,
+    script_description,
+    usage_errors,
+    write_json,
+)
 from train.callbacks import (
     AtomicCheckpointCallback,
     BaselineEvalCallback,
@@ -66,7 +73,17 @@ from train.run_folder import (
 from train.vec_env import make_vec
 from train.zoo import ALGOS, algo_kwargs
 
-__all__ = ["Args", "RunConfig", "latest_checkpoint", "main", "parse_args", "train"]
+__all__ = [
+    "Args",
+    "RunConfig",
+    "Session",
+    "latest_checkpoint",
+    "main",
+    "parse_args",
+    "prepare",
+    "run_session",
+    "train",
+]
 
 #: Track sources of train.compare; as --eval-tasks they would pick the model on the comparison.
 COMPARISON_TASKS = ("examples", "thesis")
@@ -115,8 +132,9 @@ class Args:
     checkpoint_freq: int = 50_000
     """Save model, VecNormalize statistics and replay buffer every this many steps (0: never)."""
     vec_env: str = field(default="native", metadata={"choices": ("native", "dummy", "subproc")})
-    """Training envs: native (robotino_gym's batch env, all robots in one NumPy step: several
-    times faster), DummyVecEnv (single envs in process) or SubprocVecEnv (one process each)."""
+    """Training envs: native (robotino_gym's batch env, all robots stepped by one compiled
+    call: several times faster), DummyVecEnv (single envs in process) or SubprocVecEnv (one
+    process each)."""
     device: str = "cpu"
     """Torch device; small MLPs train fastest on the CPU."""
     torch_threads: int = 1
@@ -132,7 +150,8 @@ SESSION_ARGS = ("progress_bar", "verbose", "device", "torch_threads", "vec_env")
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:
-    return parse_dataclass(Args, argv, build_parser(Args, "python -m train.train"))
+    parser = build_parser(Args, "python -m train.train", script_description(__doc__))
+    return parse_dataclass(Args, argv, parser)
 
 
 def _progress_bar(setting: str) -> bool:
@@ -191,32 +210,73 @@ def _build_model(
     return model
 
 
-def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
-    """Train (or, with ``args.resume``, continue) a run; returns the run folder.
+@dataclass(frozen=True)
+class Session:
+    """One training session, its arguments checked (:func:`prepare`)."""
 
-    ``callbacks`` are appended to the script's own (e.g. to stop early or to observe training).
+    args: Args
+    """The session's arguments (resumed: the run's own, with this session's SESSION_ARGS)."""
+    cfg: RunConfig
+    checkpoint: Checkpoint | None = None
+    """Where a resumed session starts (``None``: a new run)."""
+    run_dir: Path | None = None
+    """A resumed run's folder (``None``: a new run, whose folder the session creates)."""
+
+
+def prepare(args: Args) -> Session:
+    """Check ``args`` and what they name (env, config file, hyperparameters, env settings,
+    evaluation tracks, the run folder to resume) before anything is built or written.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument at fault.
     """
-    torch.set_num_threads(args.torch_threads)
+    for name in ("eval_episodes", "torch_threads"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"{name} must be >= 1, got {getattr(args, name)}")
     if args.task_pool is not None and (args.vec_env != "native" or args.task_pool < 0):
         raise ValueError(
             f"task_pool must be an int >= 0 and needs vec_env='native', got "
             f"task_pool={args.task_pool!r} with vec_env={args.vec_env!r}"
         )
-    checkpoint = None
-    if args.resume:
-        run_dir = Path(args.resume)
+    if not args.resume:
+        return Session(args, RunConfig.from_args(args))
+    run_dir = Path(args.resume)
+    try:
         cfg = RunConfig.load(run_dir)
-        session = {k: getattr(args, k) for k in SESSION_ARGS}
-        args = Args(**{**cfg.args, **session})
-        checkpoint = latest_checkpoint(run_dir, cfg)
-        if checkpoint is None:
-            raise ValueError(f"run folder {str(run_dir)!r} has no complete checkpoint to resume")
+    except ValueError as exc:
+        raise ValueError(f"resume: {exc}") from None
+    session = {k: getattr(args, k) for k in SESSION_ARGS}
+    resumed = Args(**{**cfg.args, **session})
+    checkpoint = latest_checkpoint(run_dir, cfg)
+    if checkpoint is None:
+        raise ValueError(
+            f"resume: run folder {str(run_dir)!r} has no complete checkpoint to resume"
+        )
+    return Session(resumed, cfg, checkpoint, run_dir)
+
+
+def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
+    """Train (or, with ``args.resume``, continue) a run; returns the run folder.
+
+    ``callbacks`` are appended to the script's own (e.g. to stop early or to observe training).
+    Bad arguments raise ``ValueError`` (:func:`prepare`) before anything is written.
+    """
+    return run_session(prepare(args), callbacks)
+
+
+def run_session(session: Session, callbacks: Sequence[BaseCallback] = ()) -> Path:
+    """Run a session :func:`prepare` made; returns the run folder (see :func:`train`)."""
+    args, cfg, checkpoint = session.args, session.cfg, session.checkpoint
+    torch.set_num_threads(args.torch_threads)
+    if session.run_dir is not None and checkpoint is not None:
+        run_dir = session.run_dir
         if checkpoint.steps >= cfg.total_timesteps:
             echo(f"{run_dir}: already trained {checkpoint.steps} of {cfg.total_timesteps} steps")
             return run_dir
         echo(f"resuming {run_dir} at {checkpoint.steps} of {cfg.total_timesteps} steps")
     else:
-        cfg = RunConfig.from_args(args)
         if args.eval_tasks in COMPARISON_TASKS:
             echo(
                 f"warning: --eval-tasks {args.eval_tasks} are comparison tracks (train.compare); "
@@ -340,7 +400,12 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
-    return train(parse_args(argv))
+    """Train as the command line ``argv`` says; a bad argument ends it with one ``error:`` line
+    (exit status 2) before anything is written."""
+    args = parse_args(argv)
+    with usage_errors():
+        session = prepare(args)
+    return run_session(session)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ never executed) and ``noise_type`` / ``noise_std`` for off-policy action noise.
 from __future__ import annotations
 
 import ast
+import inspect
 import os
 import re
 from collections.abc import Mapping
@@ -30,8 +31,15 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 def load_hyperparams(config: str | os.PathLike, env_id: str) -> dict[str, Any]:
     """The entry for ``env_id`` of a zoo-layout YAML file, unprocessed."""
     path = Path(config)
-    with path.open() as f:
-        table = yaml.safe_load(f) or {}
+    if not path.is_file():
+        raise ValueError(f"config: no file {str(path)!r}")
+    try:
+        with path.open() as f:
+            table = yaml.safe_load(f) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f"config: {str(path)!r} is not valid YAML ({exc})") from None
+    if not isinstance(table, dict):
+        raise ValueError(f"config: {str(path)!r} must map env ids to entries")
     if env_id not in table:
         raise ValueError(f"config {str(path)!r} has no entry for {env_id!r}; has {list(table)}")
     return dict(table[env_id])
@@ -152,3 +160,20 @@ def algo_kwargs(
             raise ValueError(f"noise_type must be one of {list(noise_classes)}, got {noise_type!r}")
         hp["action_noise"] = noise_classes[noise_type](mean=np.zeros(n_actions), sigma=sigma)
     return policy, hp, normalize
+
+
+#: Arguments of the algorithm that train.train sets itself.
+_OWN_ARGUMENTS = ("env", "seed", "tensorboard_log", "verbose", "device", "_init_setup_model")
+
+
+def check_hyperparams(algo: str, hyperparams: Mapping[str, Any]) -> None:
+    """Raise ``ValueError`` if ``algo`` could not be built from ``hyperparams`` (an entry as
+    :func:`algo_kwargs` takes it): a value it refuses, or a name the algorithm does not take."""
+    _, kwargs, _ = algo_kwargs(hyperparams, 1)  # the number of actions only sizes the noise
+    known = set(inspect.signature(ALGOS[algo]).parameters) - set(_OWN_ARGUMENTS)
+    unknown = sorted(set(kwargs) - known)
+    if unknown:
+        raise ValueError(
+            f"hyperparameters {unknown} are not arguments of {ALGOS[algo].__name__}; it takes "
+            f"{sorted(known)}"
+        )

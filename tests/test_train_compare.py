@@ -69,7 +69,9 @@ def test_runs_differing_only_in_seed_form_one_group(runs: tuple[list[Path], Path
     assert trained[0].env_kwargs == {"action": "residual", "disturbances": "realistic"}
 
 
-def test_comparison_outputs(runs: tuple[list[Path], Path], tmp_path: Path) -> None:
+def test_comparison_outputs(
+    runs: tuple[list[Path], Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     folders, track = runs
     out = tmp_path / "cmp"
     argv = ["--runs", *map(str, folders), "--tracks", str(track), "--episodes", "2"]
@@ -78,7 +80,15 @@ def test_comparison_outputs(runs: tuple[list[Path], Path], tmp_path: Path) -> No
 
     saved = json.loads((out / "comparison.json").read_text())
     assert saved == json.loads(json.dumps(result))
-    assert set(saved) == {"settings", "notes", "conditions", "learning_curves", "curves_plot"}
+    assert set(saved) == {
+        "settings", "notes", "conditions", "learning_curves", "curves_plot", "out", "written",
+    }  # fmt: skip
+    # the closing line names every file written, and they are all the folder holds
+    assert sorted(saved["written"]) == sorted(str(p) for p in out.iterdir())
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert last.startswith(f"wrote {len(saved['written'])} files to {out}: episodes.jsonl, bars_")
+    for name in ("curves.png", "comparison.json", "comparison.md", "paths_", "tracks_"):
+        assert name in last
     (curves,) = saved["learning_curves"].values()  # both runs form one group
     assert len(curves["runs"]) == 2 and curves["runs"][0]["steps"] == [1000]
     assert curves["runs"][0]["minutes"][0] > 0 and Path(saved["curves_plot"]).is_file()
@@ -153,7 +163,7 @@ def test_a_tuned_follower_drives_beside_the_baseline(
     )
     settings.write_text("{}")
     with pytest.raises(ValueError, match="followers"):
-        compare.main(["--runs", str(folders[0]), "--followers", str(settings), "--out", str(out)])
+        compare.plan(compare.parse_args(["--runs", str(folders[0]), "--followers", str(settings)]))
 
 
 def test_curves_only_draws_without_driving(runs: tuple[list[Path], Path], tmp_path: Path) -> None:
@@ -185,3 +195,91 @@ def test_a_named_disturbance_setting_drops_the_training_mix(runs: tuple[list[Pat
     assert compare._eval_kwargs(cfg, None, {})["clean_fraction"] == 0.5  # the run's own mix
     named = compare._eval_kwargs(cfg, "realistic", {})
     assert "clean_fraction" not in named and named["disturbances"] == "realistic"
+
+
+def test_an_earlier_comparison_is_refused_unless_forced(
+    runs: tuple[list[Path], Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folders, _ = runs
+    out = tmp_path / "cmp"
+    argv = ["--runs", *map(str, folders), "--curves-only", "--out", str(out)]
+    compare.main(argv)
+    stale = out / "paths_SplineTracking-v1__none_thesis_1_slalom.png"  # an earlier track's
+    stale.write_bytes(b"png")
+    (out / "notes.txt").write_text("not a comparison's")
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:
+        compare.main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: out: {str(out)!r} holds an earlier comparison (")
+    assert "--force" in err and len(err.splitlines()) == 1
+    assert stale.is_file()
+    result = compare.main([*argv, "--force"])
+    assert not stale.exists() and (out / "notes.txt").is_file()  # its own files only
+    assert sorted(result["written"]) == [str(out / "curves.json"), str(out / "curves.png")]
+    assert capsys.readouterr().out == f"wrote 2 files to {out}: curves.json, curves.png\n"
+
+
+def test_the_default_output_is_a_new_folder(
+    runs: tuple[list[Path], Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    folders, _ = runs
+    monkeypatch.chdir(tmp_path)
+    argv = ["--runs", *map(str, folders), "--curves-only"]
+    first, second = compare.main(argv), compare.main(argv)
+    assert first["out"] != second["out"]
+    for result in (first, second):
+        out = Path(result["out"])
+        assert out.parent == Path(compare.RESULTS_DIR) and out.name.startswith("comparison__")
+        assert (out / "curves.json").is_file()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--runs", "nope"], "error: runs: run folder 'nope' has no config.yml"),
+        (["--runs", "nope", "--tracks", "exmples"], "error: tracks must be one of"),
+        (["--runs", "nope", "--episodes", "0"], "error: episodes must be >= 1, got 0"),
+        (["--runs", "nope", "--force"], "error: force needs --out"),
+        (["--runs", "nope", "--env-kwargs", '{"lat": 1}'], "error: env_kwargs: unknown"),
+    ],
+)
+def test_a_bad_command_line_is_one_error_line(
+    argv: list[str],
+    message: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        compare.main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith(message) and len(err.splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []  # refused before anything is written
+
+
+def test_settings_that_change_an_agents_actions_are_refused_up_front(
+    runs: tuple[list[Path], Path], tmp_path: Path
+) -> None:
+    folders, track = runs
+    argv = ["--runs", str(folders[0]), "--tracks", str(track), "--out", str(tmp_path / "c")]
+    with pytest.raises(ValueError, match=r"env_kwargs: run .* was trained with dt=0.02"):
+        compare.plan(compare.parse_args([*argv, "--env-kwargs", '{"dt": 0.01}']))
+    assert not (tmp_path / "c").exists()
+
+
+def test_an_error_inside_the_work_keeps_its_traceback(
+    runs: tuple[list[Path], Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    folders, track = runs
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise ValueError("a bug")
+
+    monkeypatch.setattr(compare, "run_policy", broken)
+    argv = ["--runs", str(folders[0]), "--tracks", str(track), "--out", str(tmp_path / "c")]
+    with pytest.raises(ValueError, match="a bug"):
+        compare.main(argv)

@@ -485,3 +485,14 @@ def test_importances_say_when_they_carry_no_information(values, informative):
     assert (note == "") == informative
     if not informative:
         assert "2 completed trials" in note
+
+
+def test_a_bad_option_is_one_error_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        sw.main(["--optimize", "-1"])
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err == "error: optimize must be an int >= 0, got -1\n"
+    assert list(tmp_path.iterdir()) == []  # no study, no run folder

@@ -1,7 +1,7 @@
-"""Compare trained agents with the classical baseline on the same episodes.
+r"""Compare trained agents with the classical baseline on the same episodes.
 
     python -m train.compare --runs runs/SplineTracking-v0__ppo__* --tracks examples thesis \
-        --episodes 3 --seeds 0 1 --disturbances realistic --out comparison
+        --episodes 3 --seeds 0 1 --disturbances realistic
 
 Every policy (the baseline, and the best model of each run with its VecNormalize statistics)
 drives the same tracks with the same seeds and disturbances, in the env settings the run was
@@ -13,11 +13,15 @@ of every metric of ``baselines.evaluate``, the success rate, the CVaR of the max
 deviation over the worst 10 % of episodes, the change against the baseline, per-track means,
 and (groups of several runs) mean +- std over training seeds of the per-run means.
 
-Writes ``OUT/comparison.json``, ``OUT/comparison.md``, ``OUT/episodes.jsonl`` and, unless
-``--no-plots``, bar charts ``OUT/bars_*.png``, driven-path overlays ``OUT/paths_*.png`` and the
-learning curves ``OUT/curves.png``: per group, the median and the range over its runs of the
-validation scores logged during training (``evaluations.jsonl``), against steps and against
-training wall-clock minutes.
+Each comparison writes into its own folder: ``--out DIR``, or ``results/comparison__{time}``
+by default. A folder that holds an earlier comparison's files is refused unless ``--force``,
+which removes them first (so that no picture of a track the new comparison does not drive is
+left beside it). Writes ``OUT/comparison.json``, ``OUT/comparison.md``, ``OUT/episodes.jsonl``
+and, unless ``--no-plots``, bar charts ``OUT/bars_*.png``, driven-path overlays
+``OUT/paths_*.png``, per-track charts ``OUT/tracks_*.png`` and the learning curves
+``OUT/curves.png``: per group, the median and the range over its runs of the validation scores
+logged during training (``evaluations.jsonl``), against steps and against training wall-clock
+minutes. ``--curves-only`` writes only ``OUT/curves.png`` and ``OUT/curves.json``.
 """
 
 from __future__ import annotations
@@ -33,7 +37,9 @@ import numpy as np
 
 from baselines import report
 from baselines.rollout import run_episodes, summarise, track_source
-from baselines.saved_model import TRAINING_ONLY_FIELDS
+from baselines.saved_model import ACTION_MEANING_FIELDS, TRAINING_ONLY_FIELDS
+from robotino_gym.envs import EnvConfig
+from robotino_gym.envs.config import DISTURBANCE_PRESETS
 from robotino_gym.io import atomic_write_text
 from robotino_gym.metrics import (
     ESTIMATE_METRICS,
@@ -45,9 +51,12 @@ from robotino_gym.metrics import (
 from robotino_gym.scripting import (
     build_parser,
     git_info,
+    new_folder,
     parse_dataclass,
     pyplot,
+    script_description,
     short_env_id,
+    usage_errors,
     write_json,
 )
 from train.run_folder import BEST_MODEL, FINAL_MODEL, META_FILE, RunConfig, resolved_disturbances
@@ -63,6 +72,19 @@ SEED_STRIDE = 10_000
 KEY_METRICS = ("rms_path_error_mm", "max_path_error_mm", "transport_time_s")
 #: Env settings that only concern the action (the baseline is run once per other setting).
 ACTION_KEYS = ("action", "residual_scale", "time_warp")
+#: Parent of the default output folder ``comparison__{time}``.
+RESULTS_DIR = "results"
+#: The files a comparison writes (glob patterns in OUT): an earlier comparison's, if OUT holds any.
+OUTPUT_FILES = (
+    "comparison.json",
+    "comparison.md",
+    "episodes.jsonl",
+    "curves.json",
+    "curves.png",
+    "bars_*.png",
+    "paths_*.png",
+    "tracks_*.png",
+)
 
 
 @dataclass
@@ -79,7 +101,7 @@ class Args:
     """Episodes per track and evaluation seed."""
     seeds: list[int] = field(default_factory=lambda: [0])
     """Evaluation seeds; seed s resets episode i of a track with s * 10000 + i."""
-    disturbances: list[str] | None = None
+    disturbances: list[str] | None = field(default=None, metadata={"choices": DISTURBANCE_PRESETS})
     """Disturbance presets to compare under (none, realistic); default: each run's own."""
     env_kwargs: dict = field(default_factory=dict)
     """JSON object of EnvConfig fields applied to every policy's env after the run's settings
@@ -90,8 +112,12 @@ class Args:
     with those env settings (profile, v_max, a_max, k_p, ...) beside the baseline."""
     model: str = field(default="best", metadata={"choices": ("best", "final")})
     """Which model of each run: the best on the held-out tracks during training, or the final."""
-    out: str = "comparison"
-    """Output folder."""
+    out: str | None = None
+    """Output folder; default a new results/comparison__{time}. One that holds an earlier
+    comparison's files needs --force."""
+    force: bool = False
+    """Remove an earlier comparison's files from --out (JSON, Markdown, episodes, pictures)
+    before writing."""
     plots: bool = True
     """Draw bar charts and driven-path overlays (matplotlib)."""
     curves_only: bool = False
@@ -101,7 +127,8 @@ class Args:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:
-    return parse_dataclass(Args, argv, build_parser(Args, "python -m train.compare"))
+    parser = build_parser(Args, "python -m train.compare", script_description(__doc__))
+    return parse_dataclass(Args, argv, parser)
 
 
 # ---------------------------------------------------------------------------- policies
@@ -202,10 +229,13 @@ def group_runs(
     groups: dict[str, list[tuple[Path, RunConfig]]] = {}
     for run in runs:
         path = Path(run)
-        cfg = RunConfig.load(path)
+        try:
+            cfg = RunConfig.load(path)
+        except ValueError as exc:
+            raise ValueError(f"runs: {exc}") from None
         name = BEST_MODEL if model == "best" else FINAL_MODEL
         if not (path / name).is_file():
-            raise ValueError(f"run {str(path)!r} has no {name} (is it still training?)")
+            raise ValueError(f"runs: run {str(path)!r} has no {name} (is it still training?)")
         groups.setdefault(group_key(cfg), []).append((path, cfg))
     agents: list[Policy] = []
     for members in groups.values():
@@ -545,30 +575,109 @@ def plot_learning_curves(curves: Mapping[str, Mapping[str, Any]], path: Path) ->
 
 
 # ---------------------------------------------------------------------------- main
-def compare(args: Args) -> dict[str, Any]:
-    """Run the comparison of ``args``; writes the output files and returns the JSON data."""
+@dataclass(frozen=True)
+class Condition:
+    """The policies of one evaluation condition (a ``--disturbances`` value, one env id)."""
+
+    env_id: str
+    disturbances: str
+    """The preset named (or the runs' own presets, joined by ``+``)."""
+    baselines: list[Policy]
+    policies: list[Policy]
+    """The baselines, tuned followers and agent groups, in the order of the tables."""
+
+    @property
+    def name(self) -> str:
+        return f"{short_env_id(self.env_id)}__{self.disturbances}"
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A comparison, its arguments checked (:func:`plan`)."""
+
+    out: Path | None
+    """The output folder (``None``: a new one under :data:`RESULTS_DIR`)."""
+    earlier: list[Path]
+    """An earlier comparison's files in ``out``, removed before writing (``--force``)."""
+    conditions: list[Condition]
+
+
+def earlier_files(out: Path) -> list[Path]:
+    """The files of :data:`OUTPUT_FILES` in ``out`` (an earlier comparison's)."""
+    if not out.is_dir():
+        return []
+    return sorted({p for pattern in OUTPUT_FILES for p in out.glob(pattern) if p.is_file()})
+
+
+def _check_action_meaning(agent: Policy) -> None:
+    """Refuse env settings under which an agent's actions or observations mean something else
+    than in its training (the model loader would refuse them after the other policies ran)."""
+    now = EnvConfig.from_kwargs(**agent.env_kwargs)
+    for run in agent.runs:
+        trained = RunConfig.load(run).env_kwargs
+        then = EnvConfig.from_kwargs(**{k: v for k, v in trained.items() if k != "tasks"})
+        wrong = {
+            k: (getattr(then, k), getattr(now, k))
+            for k in ACTION_MEANING_FIELDS
+            if getattr(then, k) != getattr(now, k)
+        }
+        if wrong:
+            detail = ", ".join(f"{k}={t!r} (here: {n!r})" for k, (t, n) in wrong.items())
+            raise ValueError(
+                f"env_kwargs: run {run!r} was trained with {detail}; these settings change what "
+                "its actions or observations mean"
+            )
+
+
+def plan(args: Args) -> Plan:
+    """Check ``args`` and what they name (runs, tracks, followers, env settings, the output
+    folder) before any episode is driven or any file written.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument at fault.
+    """
     if not args.runs:
         raise ValueError("runs must name at least one run folder")
     if args.episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {args.episodes}")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if not args.seeds:
+        raise ValueError("seeds must name at least one evaluation seed")
+    if args.force and args.out is None:
+        raise ValueError("force needs --out (the folder whose earlier comparison it replaces)")
+    out = None if args.out is None else Path(args.out)
+    earlier = [] if out is None else earlier_files(out)
+    if earlier and not args.force:
+        names = ", ".join(p.name for p in earlier[:3]) + (", ..." if len(earlier) > 3 else "")
+        raise ValueError(
+            f"out: {str(out)!r} holds an earlier comparison ({names}); pass --force to replace "
+            "it, or another --out"
+        )
+    if out is not None and out.exists() and not out.is_dir():
+        raise ValueError(f"out: {str(out)!r} is not a folder")
     if args.curves_only:
-        curves = learning_curves(args.runs)
-        if not curves:
+        if not learning_curves(args.runs):
             raise ValueError("curves_only: none of the runs has an evaluation log")
-        write_json(out / "curves.json", curves)
-        return {
-            "learning_curves": curves,
-            "curves_plot": str(plot_learning_curves(curves, out / "curves.png")),
-        }
-    episodes_file = out / "episodes.jsonl"
-    episodes_file.write_text("")
+        return Plan(out, earlier, [])
+    for source in args.tracks:
+        track_source(source)
+    try:
+        EnvConfig.from_kwargs(**args.env_kwargs)
+    except ValueError as exc:
+        raise ValueError(f"env_kwargs: {exc}") from None
     conditions = []
     settings: list[str | None] = [*args.disturbances] if args.disturbances else [None]
     for disturbances in settings:
         baselines, agents = group_runs(args.runs, disturbances, args.model, args.env_kwargs)
         followers = follower_policies(args.followers, baselines)
+        for agent in agents:
+            _check_action_meaning(agent)
+        for policy in followers:
+            try:
+                EnvConfig.from_kwargs(**policy.env_kwargs)
+            except ValueError as exc:
+                raise ValueError(f"followers: {exc}") from None
         by_env: dict[str, list[Policy]] = {}
         for p in (*baselines, *followers, *agents):
             by_env.setdefault(p.env_id, []).append(p)
@@ -576,57 +685,90 @@ def compare(args: Args) -> dict[str, Any]:
             setting = disturbances or "+".join(
                 sorted({p.env_kwargs.get("disturbances", "none") for p in policies})
             )
-            cond_name = f"{short_env_id(env_id)}__{setting}"
-            records: dict[str, list[dict[str, Any]]] = {}
-            entries: list[dict[str, Any]] = []
-            for p in policies:
-                rs = run_policy(
-                    p, args.tracks, args.episodes, args.seeds, args.model, args.plots, args.progress
+            conditions.append(Condition(env_id, setting, baselines, policies))
+    return Plan(out, earlier, conditions)
+
+
+def compare(args: Args) -> dict[str, Any]:
+    """Run the comparison of ``args``; writes the output files and returns the JSON data
+    (``"written"``: the files, in the order written). Bad arguments raise ``ValueError``
+    (:func:`plan`) before anything is written."""
+    return run_plan(plan(args), args)
+
+
+def run_plan(todo: Plan, args: Args) -> dict[str, Any]:
+    """Carry out a comparison :func:`plan` made of ``args`` (see :func:`compare`)."""
+    for path in todo.earlier:
+        path.unlink()
+    if todo.out is None:
+        out = new_folder(RESULTS_DIR, "comparison")
+    else:
+        out = todo.out
+        out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    if args.curves_only:
+        curves = learning_curves(args.runs)
+        png = plot_learning_curves(curves, out / "curves.png")
+        written += [write_json(out / "curves.json", curves), *([png] if png else [])]
+        return {
+            "learning_curves": curves,
+            "curves_plot": str(png),
+            "out": str(out),
+            "written": [str(p) for p in written],
+        }
+    episodes_file = out / "episodes.jsonl"
+    episodes_file.write_text("")
+    written.append(episodes_file)
+    conditions = []
+    for condition in todo.conditions:
+        records: dict[str, list[dict[str, Any]]] = {}
+        entries: list[dict[str, Any]] = []
+        for p in condition.policies:
+            rs = run_policy(
+                p, args.tracks, args.episodes, args.seeds, args.model, args.plots, args.progress
+            )
+            records[p.label] = rs
+            with episodes_file.open("a") as f:
+                for r in rs:
+                    line = {k: v for k, v in r.items() if k != "trace"}
+                    f.write(json.dumps({"condition": condition.name, **line}) + "\n")
+            entries.append(
+                {
+                    "label": p.label,
+                    "kind": p.kind,
+                    "algo": p.algo,
+                    "env_kwargs": p.env_kwargs,
+                    "runs": list(p.runs),
+                    "training_seeds": list(p.seeds),
+                    "stats": statistics(rs),
+                }
+            )
+        for p, entry in zip(condition.policies, entries, strict=True):
+            if p.kind == "agent":
+                base = matching_baseline(p, condition.baselines)
+                base_entry = next(e for e in entries if e["label"] == base.label)
+                entry["baseline"] = base.label
+                entry["vs_baseline"] = versus(entry["stats"], base_entry["stats"])
+        cond: dict[str, Any] = {
+            "env_id": condition.env_id,
+            "disturbances": condition.disturbances,
+            "policies": entries,
+        }
+        conditions.append(cond)
+        if args.plots:
+            pictures = [plot_bars(cond, out / f"bars_{condition.name}.png")]
+            pictures += plot_paths(condition.name, records, out)
+            summaries = {label: summarise(rs) for label, rs in records.items()}
+            pictures.append(
+                report.plot_comparison(
+                    summaries, out / f"tracks_{condition.name}.png", env=condition.env_id
                 )
-                records[p.label] = rs
-                with episodes_file.open("a") as f:
-                    for r in rs:
-                        line = {k: v for k, v in r.items() if k != "trace"}
-                        f.write(json.dumps({"condition": cond_name, **line}) + "\n")
-                entries.append(
-                    {
-                        "label": p.label,
-                        "kind": p.kind,
-                        "algo": p.algo,
-                        "env_kwargs": p.env_kwargs,
-                        "runs": list(p.runs),
-                        "training_seeds": list(p.seeds),
-                        "stats": statistics(rs),
-                    }
-                )
-            for p, entry in zip(policies, entries, strict=True):
-                if p.kind == "agent":
-                    base = matching_baseline(p, baselines)
-                    base_entry = next(e for e in entries if e["label"] == base.label)
-                    entry["baseline"] = base.label
-                    entry["vs_baseline"] = versus(entry["stats"], base_entry["stats"])
-            cond: dict[str, Any] = {
-                "env_id": env_id,
-                "disturbances": setting,
-                "policies": entries,
-            }
-            conditions.append(cond)
-            if args.plots:
-                cond["plots"] = [str(plot_bars(cond, out / f"bars_{cond_name}.png"))]
-                cond["plots"] += [str(p) for p in plot_paths(cond_name, records, out)]
-                summaries = {label: summarise(rs) for label, rs in records.items()}
-                cond["plots"].append(
-                    str(
-                        report.plot_comparison(
-                            summaries,
-                            out / f"tracks_{cond_name}.png",
-                            env=cond["env_id"],
-                        )
-                    )
-                )
+            )
+            cond["plots"] = [str(p) for p in pictures]
+            written += pictures
     notes = [n for run in args.runs if (n := preset_drift(Path(run), RunConfig.load(run)))]
     curves = learning_curves(args.runs)
-    result = {
+    result: dict[str, Any] = {
         "settings": {**dataclasses.asdict(args), "git": git_info()},
         "notes": notes,
         "conditions": conditions,
@@ -634,19 +776,33 @@ def compare(args: Args) -> dict[str, Any]:
     }
     if args.plots and (png := plot_learning_curves(curves, out / "curves.png")) is not None:
         result["curves_plot"] = str(png)
+        written.append(png)
+    written.append(out / "comparison.json")
+    written.append(out / "comparison.md")
+    result["out"] = str(out)
+    result["written"] = [str(p) for p in written]
     write_json(out / "comparison.json", result)
     atomic_write_text(out / "comparison.md", markdown(result))
     return result
 
 
+def wrote_line(result: Mapping[str, Any]) -> str:
+    """The closing line: the output folder and every file written into it."""
+    out = Path(result["out"])
+    names = [str(Path(p).relative_to(out)) for p in result["written"]]
+    return f"wrote {len(names)} files to {out}: {', '.join(names)}"
+
+
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """Compare as the command line ``argv`` says; a bad argument ends it with one ``error:``
+    line (exit status 2) before anything is written."""
     args = parse_args(argv)
-    result = compare(args)
-    if args.curves_only:
-        print(f"wrote {result['curves_plot']} and {Path(args.out) / 'curves.json'}")
-        return result
-    print(markdown(result))
-    print(f"wrote {Path(args.out) / 'comparison.json'} and {Path(args.out) / 'comparison.md'}")
+    with usage_errors():
+        todo = plan(args)
+    result = run_plan(todo, args)
+    if not args.curves_only:
+        print(markdown(result))
+    print(wrote_line(result))
     return result
 
 

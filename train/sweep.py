@@ -80,7 +80,7 @@ from robotino_gym._optional import require
 from robotino_gym.envs import EnvConfig
 from robotino_gym.envs.config import TASK_SOURCES
 from robotino_gym.io import atomic_write_json, atomic_write_text
-from robotino_gym.scripting import HelpFormatter, add_dataclass_options
+from robotino_gym.scripting import HelpFormatter, add_dataclass_options, usage_errors
 from train.run_folder import EVAL_LOG, FINAL_MODEL
 from train.sweep_storage import open_storage
 from train.train import Args as TrainArgs
@@ -161,7 +161,8 @@ class Args:
     report: bool = False
     """Write the report of the study (sweep.json, sweep.md, pictures) instead of working."""
     compare: bool = False
-    """With --report: run train.compare on the runs of the completed trials (into OUT/compare)."""
+    """With --report: run train.compare on the runs of the completed trials (into OUT/compare,
+    replacing the comparison an earlier report wrote there)."""
     compare_args: str = ""
     """With --compare: further train.compare options, e.g. '--tracks examples --episodes 1'."""
     out: str | None = None
@@ -973,7 +974,10 @@ def write_report(args: Args, sweep: Sweep, out: Path) -> dict[str, Any]:
         if not here:
             raise ValueError("no completed trial's run is on this machine to compare")
         compare.main(
-            ["--runs", *here, "--out", str(out / "compare"), *shlex.split(args.compare_args)]
+            [
+                *("--runs", *here, "--out", str(out / "compare"), "--force"),
+                *shlex.split(args.compare_args),
+            ]
         )
     return summary
 
@@ -982,7 +986,8 @@ def write_report(args: Args, sweep: Sweep, out: Path) -> dict[str, Any]:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(argv)
-    sweep = Sweep.from_args(args)
+    with usage_errors():  # a bad option: one error line, before any study or run is made
+        sweep = Sweep.from_args(args)
     if args.report:
         write_report(args, sweep, Path(args.out) if args.out else sweep.run_dir)
         return 0

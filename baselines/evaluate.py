@@ -74,6 +74,7 @@ from robotino_gym.scripting import (
     new_folder,
     parse_dataclass,
     short_env_id,
+    usage_errors,
 )
 
 log = logging.getLogger("baselines.evaluate")
@@ -562,7 +563,5 @@ def _title(summary: Mapping[str, Any]) -> str:
 
 
 if __name__ == "__main__":
-    try:
+    with usage_errors():  # bad settings: one error line and exit status 2, as argparse
         main()
-    except ValueError as exc:  # bad settings: the message, not a traceback
-        raise SystemExit(f"error: {exc}") from None

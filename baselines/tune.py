@@ -71,6 +71,7 @@ from robotino_gym.field import example_tracks, thesis_tracks
 from robotino_gym.field.validation import PathSet, packaged_paths
 from robotino_gym.io import atomic_write_json
 from robotino_gym.model import RobotinoParams
+from robotino_gym.scripting import usage_errors
 from robotino_gym.trajectory import time_optimal_profile
 
 log = logging.getLogger("baselines.tune")
@@ -897,7 +898,5 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    try:
+    with usage_errors():  # bad settings: one error line and exit status 2, as argparse
         main()
-    except ValueError as exc:  # bad settings: the message, not a traceback
-        raise SystemExit(f"error: {exc}") from None

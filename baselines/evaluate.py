@@ -73,6 +73,7 @@ from robotino_gym.scripting import (
     git_info,
     new_folder,
     parse_dataclass,
+    script_description,
     short_env_id,
     usage_errors,
 )
@@ -145,7 +146,7 @@ class Args:
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:
     """Command line to :class:`Args`; every field is a flag with its docstring as help."""
-    description = (__doc__ or "").split("\nEpisode i of every track")[0].replace("``", "")
+    description = script_description((__doc__ or "").split("\nEpisode i of every track")[0])
     parser = build_parser(Args, "python -m baselines.evaluate", description)
     args = parse_dataclass(Args, argv, parser)
     if args.episodes is not None and args.episodes < 1:
@@ -410,8 +411,31 @@ def _plot_all(
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    """Run the evaluation of the command line ``argv``; returns what it wrote as JSON."""
-    args = parse_args(argv)
+    """Run the evaluation of the command line ``argv``; returns what it wrote as JSON. A bad
+    setting raises ``ValueError`` naming it, before anything is written (:func:`prepare`)."""
+    return run_evaluation(prepare(parse_args(argv)))
+
+
+@dataclass
+class Prepared:
+    """An evaluation checked and ready to run (:func:`prepare`): its policies' settings and
+    labels, their shared conditions (:func:`conditions`) and its claimed output folder."""
+
+    args: Args
+    env_id: str
+    tracks_spec: str
+    names: list[str | None]
+    settings: list[Setting]
+    labels: list[str]
+    found: list[dict[str, Any]]
+    out: Path
+    begin: float
+
+
+def prepare(args: Args) -> Prepared:
+    """Check ``args`` and what they name (tracks, policies and their env settings, the shared
+    conditions, the output folder), then claim the folder; a bad one raises ``ValueError``
+    naming it, with nothing written."""
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     begin = time.perf_counter()
     env_id = canonical_env_id(args.env)
@@ -431,6 +455,15 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     check_policies(args, env_id, settings)
     out = output_folder(args, env_id, tracks_spec)
     _claim_folder(out, args, settings)
+    return Prepared(args, env_id, tracks_spec, list(names), settings, labels, found, out, begin)
+
+
+def run_evaluation(prepared: Prepared) -> dict[str, Any]:
+    """Run a prepared evaluation: every policy's episodes, the tables, the pictures and
+    ``results.json``; returns what it wrote as JSON."""
+    p = prepared
+    args, env_id, tracks_spec, names = p.args, p.env_id, p.tracks_spec, p.names
+    settings, labels, found, out, begin = p.settings, p.labels, p.found, p.out, p.begin
     records_path = out / RECORDS_FILE
     first = settings[0].env_kwargs
     episodes = found[0]["runs per track"]
@@ -563,5 +596,7 @@ def _title(summary: Mapping[str, Any]) -> str:
 
 
 if __name__ == "__main__":
+    command = parse_args()
     with usage_errors():  # bad settings: one error line and exit status 2, as argparse
-        main()
+        checked = prepare(command)
+    run_evaluation(checked)

@@ -31,7 +31,7 @@ import numpy as np
 
 from baselines.policy import CascadePolicy
 from robotino_gym._optional import require
-from robotino_gym.envs.config import DISTURBANCE_ITEMS
+from robotino_gym.envs.config import DISTURBANCE_ITEMS, EnvConfig
 from robotino_gym.io import atomic_path
 from robotino_gym.scripting import write_json
 
@@ -263,16 +263,26 @@ def load_policy(spec: str, env: Any, algo: str | None = None) -> Any:
 
 
 def check_training_settings(spec: str, env: Any, trained: Mapping[str, Any] | None) -> None:
-    """Refuse to run a model in an env whose actions or observations mean something else.
-
-    The settings in :data:`ACTION_MEANING_FIELDS` change what an action does (or what an
-    observation component is) without changing the spaces' shapes, so a mismatch would not
-    otherwise be caught; fields the model's record does not name take the ``EnvConfig`` default.
-    """
+    """Refuse to run a model in an env whose actions or observations mean something else
+    (:func:`check_action_meaning` of the env's config; nothing to check without a record)."""
     config = getattr(env.unwrapped, "config", None)
     if trained is None or config is None:
         return
-    defaults = type(config)()
+    check_action_meaning(spec, trained, config)
+
+
+def check_action_meaning(
+    spec: str, trained: Mapping[str, Any], config: EnvConfig, argument: str = ""
+) -> None:
+    """Refuse env settings ``config`` under which the actions or observations of policy
+    ``spec``, trained with the settings ``trained``, mean something else.
+
+    The settings in :data:`ACTION_MEANING_FIELDS` change what an action does (or what an
+    observation component is) without changing the spaces' shapes, so a mismatch would not
+    otherwise be caught; fields the record does not name take the ``EnvConfig`` default. The
+    ``ValueError`` names each field and the fix, after ``argument:`` if one is given.
+    """
+    defaults = EnvConfig()
     wrong = {
         name: (trained.get(name, getattr(defaults, name)), getattr(config, name))
         for name in ACTION_MEANING_FIELDS
@@ -282,6 +292,6 @@ def check_training_settings(spec: str, env: Any, trained: Mapping[str, Any] | No
         detail = ", ".join(f"{k}={t!r} (env: {e!r})" for k, (t, e) in wrong.items())
         fix = json.dumps({k: t for k, (t, _) in wrong.items()})
         raise ValueError(
-            f"policy {spec!r} was trained with {detail}; evaluate it in the same setting, "
-            f"e.g. --env-kwargs '{fix}'"
+            f"{argument + ': ' if argument else ''}policy {spec!r} was trained with {detail}; "
+            f"evaluate it in the same setting, e.g. --env-kwargs '{fix}'"
         )

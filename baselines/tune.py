@@ -169,7 +169,7 @@ class Args:
 
 def build_parser() -> argparse.ArgumentParser:
     """An argparse parser with one ``--option`` per :class:`Args` field, its docstring as help."""
-    description = (__doc__ or "").replace("``", "")
+    description = scripting.script_description(__doc__)
     return scripting.build_parser(Args, "python -m baselines.tune", description)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -470,18 +471,35 @@ def test_a_model_file_names_its_algorithm(trained_run, tmp_path):
 
     ppo = trained_run({})
     assert saved_model.saved_algo(ppo / "final" / "model.zip") == "ppo"
-    for algo in ("sac", "td3"):
-        run = trained_run({}, algo=algo, name=f"agent_{algo}")  # a path that names no algo
+    for algo, name in (("sac", "agent"), ("td3", "SplineTracking-v1__ppo__0__9")):
+        run = trained_run({}, algo=algo, name=name)  # a path that names no algo, or another
         assert saved_model.saved_algo(run / "final" / "model.zip") == algo
     empty = tmp_path / "empty.zip"
     empty.write_bytes(b"")
     assert saved_model.saved_algo(empty) is None
     env = gym.make("robotino_gym/SplineTracking-v1", action="twist", tasks="examples")
     # without algo the file's record is used, whatever the path says
-    assert type(saved_model.load_policy(str(tmp_path / "agent_sac"), env)).__name__ == "SAC"
+    assert type(saved_model.load_policy(str(tmp_path / "agent"), env)).__name__ == "SAC"
+    named = tmp_path / "SplineTracking-v1__ppo__0__9"
+    assert type(saved_model.load_policy(str(named), env)).__name__ == "TD3"
     # before: AttributeError: 'ActorCriticPolicy' object has no attribute 'actor'
     with pytest.raises(ValueError, match=r"^algo: .* was saved by PPO, not SAC; pass --algo ppo"):
         saved_model.load_policy(str(ppo), env, "sac")
+
+
+def test_the_command_line_ends_a_bad_setting_with_one_error_line(tmp_path):
+    """``python -m baselines.evaluate``: a bad setting is one ``error:`` line and exit status
+    2, as argparse ends on a bad option; nothing is written."""
+    import subprocess
+
+    done = subprocess.run(
+        [sys.executable, "-m", "baselines.evaluate", "--tracks", "exmples", "--no-progress"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.splitlines()[-1].startswith("error: tracks must be one of")
+    assert "Traceback" not in done.stderr
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_refused_start_leaves_no_folder(tmp_path, monkeypatch, short_track_file):

@@ -262,12 +262,18 @@ def test_a_bad_command_line_is_one_error_line(
 
 
 def test_settings_that_change_an_agents_actions_are_refused_up_front(
-    runs: tuple[list[Path], Path], tmp_path: Path
+    runs: tuple[list[Path], Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     folders, track = runs
     argv = ["--runs", str(folders[0]), "--tracks", str(track), "--out", str(tmp_path / "c")]
-    with pytest.raises(ValueError, match=r"env_kwargs: run .* was trained with dt=0.02"):
-        compare.plan(compare.parse_args([*argv, "--env-kwargs", '{"dt": 0.01}']))
+    argv += ["--env-kwargs", '{"dt": 0.01}']
+    with pytest.raises(ValueError, match=r"env_kwargs: policy .* was trained with dt=0.02"):
+        compare.plan(compare.parse_args(argv))
+    with pytest.raises(SystemExit) as exit_info:
+        compare.main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert """e.g. --env-kwargs '{"dt": 0.02}'""" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "c").exists()
 
 

@@ -496,3 +496,9 @@ def test_a_bad_option_is_one_error_line(
     assert exit_info.value.code == 2
     assert capsys.readouterr().err == "error: optimize must be an int >= 0, got -1\n"
     assert list(tmp_path.iterdir()) == []  # no study, no run folder
+    # the report's comparison sets its runs and folder itself: --out there would be --force'd
+    for compare_args in ("--out elsewhere", "--episodes 1 --force", "--out=x"):
+        with pytest.raises(SystemExit):
+            sw.main(["--report", "--compare", f"--compare-args={compare_args}"])
+        assert "error: compare_args: [" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

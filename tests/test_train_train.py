@@ -432,7 +432,8 @@ def test_train_says_when_the_budget_is_rounded_up(
         (["--n-envs", "0"], "error: n_envs must be >= 1, got 0"),  # not the config's
         (["--env", "CartPole-v1"], "error: env must be one of"),
         (["--config", "nope.yml"], "error: config: no file 'nope.yml'"),
-        (["--hyperparams", '{"learnin_rate": 1}'], "error: hyperparameters ['learnin_rate']"),
+        (["--hyperparams", '{"learnin_rate": 1}'], "error: hyperparams: ['learnin_rate'] are not"),
+        (["--hyperparams", '{"seed": 1}'], "error: hyperparams: ['seed'] are set by train.train"),
         (["--env-kwargs", '{"actoin": "twist"}'], "error: env_kwargs: unknown config field"),
         (["--eval-tasks", "nope.json"], "error: eval_tasks: tasks must be one of"),
         (["--resume", "nope"], "error: resume: run folder 'nope' has no config.yml"),

@@ -37,7 +37,7 @@ import numpy as np
 
 from baselines import report
 from baselines.rollout import run_episodes, summarise, track_source
-from baselines.saved_model import ACTION_MEANING_FIELDS, TRAINING_ONLY_FIELDS
+from baselines.saved_model import TRAINING_ONLY_FIELDS, check_action_meaning
 from robotino_gym.envs import EnvConfig
 from robotino_gym.envs.config import DISTURBANCE_PRESETS
 from robotino_gym.io import atomic_write_text
@@ -614,19 +614,7 @@ def _check_action_meaning(agent: Policy) -> None:
     than in its training (the model loader would refuse them after the other policies ran)."""
     now = EnvConfig.from_kwargs(**agent.env_kwargs)
     for run in agent.runs:
-        trained = RunConfig.load(run).env_kwargs
-        then = EnvConfig.from_kwargs(**{k: v for k, v in trained.items() if k != "tasks"})
-        wrong = {
-            k: (getattr(then, k), getattr(now, k))
-            for k in ACTION_MEANING_FIELDS
-            if getattr(then, k) != getattr(now, k)
-        }
-        if wrong:
-            detail = ", ".join(f"{k}={t!r} (here: {n!r})" for k, (t, n) in wrong.items())
-            raise ValueError(
-                f"env_kwargs: run {run!r} was trained with {detail}; these settings change what "
-                "its actions or observations mean"
-            )
+        check_action_meaning(str(run), RunConfig.load(run).env_kwargs, now, "env_kwargs")
 
 
 def plan(args: Args) -> Plan:

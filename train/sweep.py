@@ -80,7 +80,12 @@ from robotino_gym._optional import require
 from robotino_gym.envs import EnvConfig
 from robotino_gym.envs.config import TASK_SOURCES
 from robotino_gym.io import atomic_write_json, atomic_write_text
-from robotino_gym.scripting import HelpFormatter, add_dataclass_options, usage_errors
+from robotino_gym.scripting import (
+    HelpFormatter,
+    add_dataclass_options,
+    script_description,
+    usage_errors,
+)
 from train.run_folder import EVAL_LOG, FINAL_MODEL
 from train.sweep_storage import open_storage
 from train.train import Args as TrainArgs
@@ -177,7 +182,7 @@ _TRAIN_DEST = "train."
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m train.sweep",
-        description=(__doc__ or "").replace("``", "").replace("**", ""),
+        description=script_description(__doc__),
         formatter_class=HelpFormatter,
         allow_abbrev=False,
     )
@@ -232,6 +237,19 @@ def check_args(args: Args) -> None:
         raise ValueError("seeds_per_trial, space and env_space need optimize > 0 (search mode)")
     if args.compare and not args.report:
         raise ValueError("compare needs report")
+    if args.compare_args and not args.compare:
+        raise ValueError("compare_args needs compare")
+    own = [a for a in shlex.split(args.compare_args) if a.split("=")[0] in _OWN_COMPARE_OPTIONS]
+    if own:
+        raise ValueError(
+            f"compare_args: {own} are set by the report itself (the completed trials' runs, "
+            "into OUT/compare, replacing the comparison an earlier report wrote there); "
+            "run python -m train.compare for another comparison"
+        )
+
+
+#: train.compare options that the report's comparison sets itself (see :func:`write_report`).
+_OWN_COMPARE_OPTIONS = ("--runs", "--out", "--force", "--no-force")
 
 
 # ============================================================================ trial settings

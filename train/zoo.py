@@ -170,10 +170,16 @@ def check_hyperparams(algo: str, hyperparams: Mapping[str, Any]) -> None:
     """Raise ``ValueError`` if ``algo`` could not be built from ``hyperparams`` (an entry as
     :func:`algo_kwargs` takes it): a value it refuses, or a name the algorithm does not take."""
     _, kwargs, _ = algo_kwargs(hyperparams, 1)  # the number of actions only sizes the noise
+    own = sorted(set(kwargs) & set(_OWN_ARGUMENTS))
+    if own:
+        raise ValueError(
+            f"hyperparams: {own} are set by train.train itself (the seed by --seed), not by "
+            "hyperparameters"
+        )
     known = set(inspect.signature(ALGOS[algo]).parameters) - set(_OWN_ARGUMENTS)
     unknown = sorted(set(kwargs) - known)
     if unknown:
         raise ValueError(
-            f"hyperparameters {unknown} are not arguments of {ALGOS[algo].__name__}; it takes "
+            f"hyperparams: {unknown} are not arguments of {ALGOS[algo].__name__}; it takes "
             f"{sorted(known)}"
         )

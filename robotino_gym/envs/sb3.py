@@ -7,9 +7,9 @@ of an episode. Wrap it in ``VecMonitor`` for episode returns and ``VecNormalize`
 
 ``seed`` and ``set_options`` act at the next ``reset()``, as in SB3's ``DummyVecEnv``; the
 options (``track``) must be the same for every sub-env, since the batch resets its robots in one
-call. ``reset_infos`` holds each sub-env's ``info`` (the single env's keys) of the last
-``reset()``; unlike ``DummyVecEnv`` it is not refreshed at the automatic resets, which would
-cost more than the step.
+call, and ``track`` needs ``task_pool=0`` (the default up to 16 envs). ``reset_infos`` holds
+each sub-env's ``info`` (the single env's keys) of the last ``reset()``; unlike ``DummyVecEnv``
+it is not refreshed at the automatic resets, which would cost more than the step.
 """
 
 from __future__ import annotations
@@ -23,6 +23,15 @@ from robotino_gym._optional import require
 from robotino_gym.envs.vector import PathFollowingVectorEnv, SplineTrackingVectorEnv
 
 _VECTOR_ENVS = {"SplineTracking": SplineTrackingVectorEnv, "PathFollowing": PathFollowingVectorEnv}
+
+
+def _differ(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two sub-envs' reset options differ (values compared as arrays, so that array
+    options compare by value)."""
+    return a.keys() != b.keys() or any(
+        not np.array_equal(np.asarray(a[k], dtype=object), np.asarray(b[k], dtype=object))
+        for k in a
+    )
 
 
 def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwargs: Any):
@@ -47,7 +56,7 @@ def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwar
 
         def reset(self):
             options = self._options
-            if any(o != options[0] for o in options[1:]):
+            if any(_differ(o, options[0]) for o in options[1:]):
                 raise ValueError(
                     "set_options: the batch env resets every sub-env with the same options, "
                     f"got {options}"

@@ -65,7 +65,7 @@ class RobotinoVectorEnv(gym.vector.VectorEnv):
         Number of robots.
     task_pool:
         ``0``: every reset draws a fresh task from the sub-env's generator (exactly the single
-        env's behaviour, but a planned LLSF task costs about 2 ms of Python per reset).
+        env's behaviour, but a planned LLSF task costs about 1 ms per reset).
         ``P > 0``: ``P`` tasks are drawn once at the first reset and resets pick among them, so
         sub-env ``i`` no longer equals a single env seeded ``seed + i``.
         ``None`` (default): 0 up to 16 envs, else 256.

@@ -4,7 +4,9 @@ fixtures."""
 import hashlib
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import settings
@@ -68,3 +70,21 @@ def short_track_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("tracks") / "short.json"
     path.write_text(json.dumps({"tracks": [SHORT_BEND]}))
     return path
+
+
+@pytest.fixture
+def usage_error(capsys: pytest.CaptureFixture[str]) -> Callable[..., str]:
+    """``usage_error(main, argv)``: run a script's ``main`` on a command line it must refuse as
+    argparse refuses a bad option (exit status 2, one ``error:`` line on stderr, no traceback);
+    returns that line."""
+
+    def refused(main: Callable[[list[str]], Any], argv: list[str]) -> str:
+        capsys.readouterr()
+        with pytest.raises(SystemExit) as exit_info:
+            main(argv)
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and len(err.splitlines()) == 1, err
+        return err
+
+    return refused

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -198,7 +199,10 @@ def test_a_named_disturbance_setting_drops_the_training_mix(runs: tuple[list[Pat
 
 
 def test_an_earlier_comparison_is_refused_unless_forced(
-    runs: tuple[list[Path], Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    runs: tuple[list[Path], Path],
+    tmp_path: Path,
+    usage_error: Callable[..., str],
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     folders, _ = runs
     out = tmp_path / "cmp"
@@ -207,13 +211,9 @@ def test_an_earlier_comparison_is_refused_unless_forced(
     stale = out / "paths_SplineTracking-v1__none_thesis_1_slalom.png"  # an earlier track's
     stale.write_bytes(b"png")
     (out / "notes.txt").write_text("not a comparison's")
-    capsys.readouterr()
-    with pytest.raises(SystemExit) as exit_info:
-        compare.main(argv)
-    assert exit_info.value.code == 2
-    err = capsys.readouterr().err
+    err = usage_error(compare.main, argv)
     assert err.startswith(f"error: out: {str(out)!r} holds an earlier comparison (")
-    assert "--force" in err and len(err.splitlines()) == 1
+    assert "--force" in err
     assert stale.is_file()
     result = compare.main([*argv, "--force"])
     assert not stale.exists() and (out / "notes.txt").is_file()  # its own files only
@@ -250,30 +250,22 @@ def test_a_bad_command_line_is_one_error_line(
     message: str,
     tmp_path: Path,
     monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str],
+    usage_error: Callable[..., str],
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(SystemExit) as exit_info:
-        compare.main(argv)
-    assert exit_info.value.code == 2
-    err = capsys.readouterr().err
-    assert err.startswith(message) and len(err.splitlines()) == 1
+    assert usage_error(compare.main, argv).startswith(message)
     assert list(tmp_path.iterdir()) == []  # refused before anything is written
 
 
 def test_settings_that_change_an_agents_actions_are_refused_up_front(
-    runs: tuple[list[Path], Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    runs: tuple[list[Path], Path], tmp_path: Path, usage_error: Callable[..., str]
 ) -> None:
     folders, track = runs
     argv = ["--runs", str(folders[0]), "--tracks", str(track), "--out", str(tmp_path / "c")]
     argv += ["--env-kwargs", '{"dt": 0.01}']
     with pytest.raises(ValueError, match=r"env_kwargs: policy .* was trained with dt=0.02"):
         compare.plan(compare.parse_args(argv))
-    with pytest.raises(SystemExit) as exit_info:
-        compare.main(argv)
-    assert exit_info.value.code == 2
-    err = capsys.readouterr().err
-    assert """e.g. --env-kwargs '{"dt": 0.02}'""" in err and len(err.splitlines()) == 1
+    assert """e.g. --env-kwargs '{"dt": 0.02}'""" in usage_error(compare.main, argv)
     assert not (tmp_path / "c").exists()
 
 

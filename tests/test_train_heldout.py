@@ -3,6 +3,7 @@ validation tracks; refusal of runs whose training tasks cannot be enumerated."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
@@ -158,7 +159,7 @@ def test_clearance_on_the_default_layout() -> None:
 
 
 def test_runs_without_an_enumerable_pool_are_refused(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, usage_error: Callable[..., str]
 ) -> None:
     zero = _run(tmp_path, "zero", task_pool=0)
     with pytest.raises(ValueError, match=r"task_pool 0.*cannot be enumerated"):
@@ -172,11 +173,8 @@ def test_runs_without_an_enumerable_pool_are_refused(
     with pytest.raises(ValueError, match=r"no config\.yml"):
         ho.run_pool(tmp_path)
     out = tmp_path / "heldout.json"
-    with pytest.raises(SystemExit) as exit_info:  # the command line: one line, no traceback
-        ho.main(["--runs", str(zero), "--tasks", "1", "--out", str(out)])
-    assert exit_info.value.code == 2
-    err = capsys.readouterr().err
-    assert err.startswith("error: runs: ") and "task_pool 0" in err and len(err.splitlines()) == 1
+    err = usage_error(ho.main, ["--runs", str(zero), "--tasks", "1", "--out", str(out)])
+    assert err.startswith("error: runs: ") and "task_pool 0" in err
     assert not out.exists()
     with pytest.raises(ValueError, match=r"runs: run folder .* has no config\.yml"):
         ho.check(ho.Args(runs=[str(tmp_path)], out=str(out)))

@@ -17,7 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -488,17 +488,14 @@ def test_importances_say_when_they_carry_no_information(values, informative):
 
 
 def test_a_bad_option_is_one_error_line(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, usage_error: Callable[..., str]
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(SystemExit) as exit_info:
-        sw.main(["--optimize", "-1"])
-    assert exit_info.value.code == 2
-    assert capsys.readouterr().err == "error: optimize must be an int >= 0, got -1\n"
+    err = usage_error(sw.main, ["--optimize", "-1"])
+    assert err == "error: optimize must be an int >= 0, got -1\n"
     assert list(tmp_path.iterdir()) == []  # no study, no run folder
     # the report's comparison sets its runs and folder itself: --out there would be --force'd
     for compare_args in ("--out elsewhere", "--episodes 1 --force", "--out=x"):
-        with pytest.raises(SystemExit):
-            sw.main(["--report", "--compare", f"--compare-args={compare_args}"])
-        assert "error: compare_args: [" in capsys.readouterr().err
+        argv = ["--report", "--compare", f"--compare-args={compare_args}"]
+        assert usage_error(sw.main, argv).startswith("error: compare_args: [")
     assert list(tmp_path.iterdir()) == []

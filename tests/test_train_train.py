@@ -6,6 +6,7 @@ import dataclasses
 import json
 import re
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
@@ -445,14 +446,11 @@ def test_a_bad_command_line_is_one_error_line(
     message: str,
     tmp_path: Path,
     monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str],
+    usage_error: Callable[..., str],
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(SystemExit) as exit_info:
-        tt.main([*argv, "--timesteps", "1000"] if "--timesteps" not in argv else argv)
-    assert exit_info.value.code == 2
-    err = capsys.readouterr().err
-    assert err.startswith(message) and len(err.splitlines()) == 1
+    command = [*argv, "--timesteps", "1000"] if "--timesteps" not in argv else argv
+    assert usage_error(tt.main, command).startswith(message)
     assert list(tmp_path.iterdir()) == []  # refused before the run folder is made
 
 

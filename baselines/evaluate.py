@@ -301,15 +301,20 @@ def check_same_conditions(
     )
 
 
-def check_policies(args: Args, env_id: str, settings: Sequence[Setting]) -> None:
-    """Load every policy in an env of its settings, then close both: bad env settings, a
-    model that does not fit them or a wrong ``--algo`` are refused before anything runs."""
+def load_policies(args: Args, env_id: str, settings: Sequence[Setting]) -> list[Any]:
+    """Load every policy in an env of its settings (then closed): bad env settings, a model
+    that does not fit them or a wrong ``--algo`` are refused before anything runs. Returns what
+    :func:`~baselines.rollout.run_episodes` drives: each model's predictor, loaded once here,
+    and ``"baseline"`` as it is (the cascade is built from each run's env)."""
+    policies: list[Any] = []
     for spec, setting in zip(args.policy, settings, strict=True):
         env = gym.make(env_id, **setting.env_kwargs)
         try:
-            load_policy(spec, env, args.algo)
+            loaded = load_policy(spec, env, args.algo)
         finally:
             env.close()
+        policies.append(spec if spec == "baseline" else loaded)
+    return policies
 
 
 # ============================================================================ output folder
@@ -428,6 +433,7 @@ class Prepared:
     settings: list[Setting]
     labels: list[str]
     found: list[dict[str, Any]]
+    policies: list[Any]
     out: Path
     begin: float
 
@@ -452,10 +458,12 @@ def prepare(args: Args) -> Prepared:
         for s in settings
     ]
     check_same_conditions(labels, settings, found)
-    check_policies(args, env_id, settings)
+    policies = load_policies(args, env_id, settings)
     out = output_folder(args, env_id, tracks_spec)
     _claim_folder(out, args, settings)
-    return Prepared(args, env_id, tracks_spec, list(names), settings, labels, found, out, begin)
+    return Prepared(
+        args, env_id, tracks_spec, list(names), settings, labels, found, policies, out, begin
+    )
 
 
 def run_evaluation(prepared: Prepared) -> dict[str, Any]:
@@ -464,6 +472,7 @@ def run_evaluation(prepared: Prepared) -> dict[str, Any]:
     p = prepared
     args, env_id, tracks_spec, names = p.args, p.env_id, p.tracks_spec, p.names
     settings, labels, found, out, begin = p.settings, p.labels, p.found, p.out, p.begin
+    policies = p.policies
     records_path = out / RECORDS_FILE
     first = settings[0].env_kwargs
     episodes = found[0]["runs per track"]
@@ -488,14 +497,16 @@ def run_evaluation(prepared: Prepared) -> dict[str, Any]:
     )
 
     if args.ablation:
-        result = _ablation(args, labels, settings, run, common, out)
+        result = _ablation(policies, labels, settings, run, common, out, not args.no_plots)
     else:
         runs: dict[str, list[dict[str, Any]]] = {}
         summaries: dict[str, dict[str, Any]] = {}
-        for spec, label, setting in zip(args.policy, labels, settings, strict=True):
+        for spec, policy, label, setting in zip(
+            args.policy, policies, labels, settings, strict=True
+        ):
             t0 = time.perf_counter()
             records = run_episodes(
-                spec,
+                policy,
                 env_kwargs=setting.env_kwargs,
                 label=label,
                 record_path=not args.no_plots,
@@ -536,22 +547,23 @@ def run_evaluation(prepared: Prepared) -> dict[str, Any]:
 
 
 def _ablation(
-    args: Args,
+    policies: Sequence[Any],
     labels: Sequence[str],
     settings: Sequence[Setting],
     run: Mapping[str, Any],
     common: Mapping[str, Any],
     out: Path,
+    plots: bool,
 ) -> dict[str, Any]:
     rows = []
-    for spec, label, base in zip(args.policy, labels, settings, strict=True):
+    for policy, label, base in zip(policies, labels, settings, strict=True):
         for setting, overrides in ablation_settings():
             kwargs = {
                 **{k: v for k, v in base.env_kwargs.items() if k not in DISTURBANCE_ITEMS},
                 **overrides,
             }
             t0 = time.perf_counter()
-            records = run_episodes(spec, env_kwargs=kwargs, label=label, **run)
+            records = run_episodes(policy, env_kwargs=kwargs, label=label, **run)
             summary = summarise(records)
             row = {
                 "policy": label,
@@ -566,7 +578,7 @@ def _ablation(
               f"tracks {common['tracks_source']}, {run['episodes']} runs per track")  # fmt: skip
         print(report.format_ablation([r for r in rows if r["policy"] == label]))
         print()
-    if not args.no_plots:
+    if plots:
         log.info("wrote %s", report.plot_ablation(rows, out / "ablation.png"))
     return {"ablation": rows, **common}
 

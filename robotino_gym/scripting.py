@@ -198,7 +198,7 @@ def usage_errors() -> Iterator[None]:
     try:
         yield
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        sys.stderr.write(f"error: {exc}\n")  # as argparse's ArgumentParser.exit writes it
         raise SystemExit(USAGE_ERROR) from None
 
 

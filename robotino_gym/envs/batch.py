@@ -322,10 +322,8 @@ class BatchCore:
 
     def seed(self, seeds: list[int | None], idx: NDArray[np.intp] | None = None) -> None:
         """Give robot ``i`` a generator seeded with ``seeds[i]`` (``None``: fresh entropy): every
-        robot, or only those in ``idx`` (the others keep theirs, as with ``set_generators``)."""
-        if idx is None:
-            self.set_generators([np.random.default_rng(s) for s in seeds])
-            return
+        robot, or only those in ``idx`` (the others keep theirs)."""
+        idx = np.arange(self.n) if idx is None else idx
         rngs = list(self.rngs)
         for i in idx.tolist():
             rngs[i] = np.random.default_rng(seeds[i])

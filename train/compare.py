@@ -600,6 +600,8 @@ class Plan:
     earlier: list[Path]
     """An earlier comparison's files in ``out``, removed before writing (``--force``)."""
     conditions: list[Condition]
+    curves: dict[str, dict[str, Any]]
+    """The runs' learning curves (:func:`learning_curves`)."""
 
 
 def earlier_files(out: Path) -> list[Path]:
@@ -645,9 +647,10 @@ def plan(args: Args) -> Plan:
     if out is not None and out.exists() and not out.is_dir():
         raise ValueError(f"out: {str(out)!r} is not a folder")
     if args.curves_only:
-        if not learning_curves(args.runs):
+        curves = learning_curves(args.runs)
+        if not curves:
             raise ValueError("curves_only: none of the runs has an evaluation log")
-        return Plan(out, earlier, [])
+        return Plan(out, earlier, [], curves)
     for source in args.tracks:
         track_source(source)
     try:
@@ -674,7 +677,7 @@ def plan(args: Args) -> Plan:
                 sorted({p.env_kwargs.get("disturbances", "none") for p in policies})
             )
             conditions.append(Condition(env_id, setting, baselines, policies))
-    return Plan(out, earlier, conditions)
+    return Plan(out, earlier, conditions, learning_curves(args.runs))
 
 
 def compare(args: Args) -> dict[str, Any]:
@@ -694,8 +697,8 @@ def run_plan(todo: Plan, args: Args) -> dict[str, Any]:
         out = todo.out
         out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
+    curves = todo.curves
     if args.curves_only:
-        curves = learning_curves(args.runs)
         png = plot_learning_curves(curves, out / "curves.png")
         written += [write_json(out / "curves.json", curves), *([png] if png else [])]
         return {
@@ -755,7 +758,6 @@ def run_plan(todo: Plan, args: Args) -> dict[str, Any]:
             cond["plots"] = [str(p) for p in pictures]
             written += pictures
     notes = [n for run in args.runs if (n := preset_drift(Path(run), RunConfig.load(run)))]
-    curves = learning_curves(args.runs)
     result: dict[str, Any] = {
         "settings": {**dataclasses.asdict(args), "git": git_info()},
         "notes": notes,

@@ -363,6 +363,11 @@ def heldout(args: Args) -> tuple[Path, list[RunPool], Draw]:
     """Rebuild the runs' pools, draw the held-out tasks and write them to ``args.out``; bad
     arguments raise ``ValueError`` (:func:`check`) first."""
     check(args)
+    return _draw(args)
+
+
+def _draw(args: Args) -> tuple[Path, list[RunPool], Draw]:
+    """:func:`heldout` of arguments :func:`check` has passed."""
     env_id, settings = task_settings(args.runs)
     pools = [run_pool(run) for run in args.runs]
     pooled = PathSet()
@@ -395,7 +400,7 @@ def main(argv: Sequence[str] | None = None) -> Path:
     args = parse_args(argv)
     with usage_errors():
         check(args)
-    return heldout(args)[0]
+    return _draw(args)[0]
 
 
 if __name__ == "__main__":

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import json
+import runpy
 import shutil
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 pytest.importorskip("stable_baselines3")
+import baselines.rollout
 from train import card as agent_card
 from train import run_folder
 from train import train as tt
@@ -90,7 +94,9 @@ def test_ship_copies_the_model_and_writes_its_card(
     # another model is not shipped over this one without --force
     (run / "final" / "env_kwargs.json").write_text('{"time_warp": 1.0, "action": "residual"}')
     with pytest.raises(ValueError, match="--force"):
-        agent_card.main([*argv, str(shipped), *options(short_track_file)])
+        agent_card.write_card(
+            agent_card.parse_args([*argv, str(shipped), *options(short_track_file)])
+        )
 
 
 def test_a_failing_claim_is_written_and_marked(tmp_path: Path, short_track_file: Path) -> None:
@@ -162,3 +168,82 @@ def test_options_are_not_abbreviated() -> None:
 def test_bad_claim_commands(command: str, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         agent_card.parse_claim_command(command)
+
+
+def run_script(monkeypatch: pytest.MonkeyPatch) -> Callable[[list[str]], object]:
+    """``python -m train.card ARGV``, run in this process (so that the test can patch what the
+    script imports)."""
+
+    def script(argv: list[str]) -> object:
+        monkeypatch.setattr(sys, "argv", ["train.card", *argv])
+        monkeypatch.delitem(sys.modules, "train.card", raising=False)  # runpy runs a new copy
+        return runpy.run_module("train.card", run_name="__main__", alter_sys=True)
+
+    return script
+
+
+def no_measuring(*args: object, **kwargs: object) -> None:
+    raise AssertionError("the claims were measured")
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["--episodes", "0"], "episodes must be >= 1"),
+        (["--metrics", "speed"], "metrics must be some of"),
+        (["--min-success", "2"], "min_success must be in [0, 1]"),
+        (["--sample-episodes", "0"], "sample_episodes must be an int >= 1"),
+        (["--ship", "x"], "ship needs a run folder"),
+        (["--tracks", "nowhere.json"], "tracks must be"),
+    ],
+)
+def test_a_bad_command_line_is_a_usage_error_before_any_measuring(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    usage_error: Callable[..., str],
+    argv: list[str],
+    match: str,
+) -> None:
+    folder = tmp_path / "agent"
+    shutil.copytree(AGENT, folder)
+    shipped_card = (AGENT / agent_card.CARD_FILE).read_text()
+    monkeypatch.setattr(baselines.rollout, "run_episodes", no_measuring)
+    monkeypatch.setattr(agent_card, "run_episodes", no_measuring)
+    line = usage_error(agent_card.main, ["--folder", str(folder), *argv])
+    assert match in line
+    line = usage_error(run_script(monkeypatch), ["--folder", str(folder), *argv])
+    assert match in line
+    assert (folder / agent_card.CARD_FILE).read_text() == shipped_card
+
+
+def test_shipping_over_another_model_is_refused_before_anything_is_copied(
+    run: Path, tmp_path: Path, usage_error: Callable[..., str]
+) -> None:
+    dest = tmp_path / "pretrained" / "pf"
+    dest.mkdir(parents=True)
+    (dest / agent_card.MODEL_FILE).write_bytes(b"another model")
+    argv = ["--folder", str(run), "--model", "final", "--ship", "pf", "--pretrained-dir"]
+    line = usage_error(agent_card.main, [*argv, str(dest.parent)])
+    assert "--force" in line
+    assert sorted(p.name for p in dest.iterdir()) == [agent_card.MODEL_FILE]
+    assert (dest / agent_card.MODEL_FILE).read_bytes() == b"another model"
+
+
+def test_an_error_while_measuring_keeps_its_traceback(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, short_track_file: Path
+) -> None:
+    folder = tmp_path / "agent"
+    shutil.copytree(AGENT, folder)
+    shipped_card = (AGENT / agent_card.CARD_FILE).read_text()
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise ValueError("a bug inside the rollout")
+
+    monkeypatch.setattr(baselines.rollout, "run_episodes", broken)
+    monkeypatch.setattr(agent_card, "run_episodes", broken)
+    argv = ["--folder", str(folder), *options(short_track_file)]
+    with pytest.raises(ValueError, match="a bug inside the rollout"):
+        agent_card.main(argv)
+    with pytest.raises(ValueError, match="a bug inside the rollout"):
+        run_script(monkeypatch)(argv)
+    assert (folder / agent_card.CARD_FILE).read_text() == shipped_card

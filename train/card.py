@@ -465,6 +465,18 @@ def claim_command(
     return shlex.join(argv)
 
 
+def check_claim_settings(metrics: Sequence[str], min_success: float, sample_episodes: int) -> None:
+    """Raise ``ValueError`` naming the setting if :func:`make_claim` cannot claim ``metrics``
+    with these bounds and sample."""
+    bad = [m for m in metrics if m not in claimable_metrics()]
+    if bad or not metrics:
+        raise ValueError(f"metrics must be some of {claimable_metrics()}, got {list(metrics)!r}")
+    if not (isinstance(sample_episodes, int) and sample_episodes >= 1):
+        raise ValueError(f"sample_episodes must be an int >= 1, got {sample_episodes!r}")
+    if not 0.0 <= min_success <= 1.0:
+        raise ValueError(f"min_success must be in [0, 1], got {min_success!r}")
+
+
 def make_claim(
     command: str,
     metrics: Sequence[str],
@@ -477,15 +489,10 @@ def make_claim(
     """Measure a claim's command and return its card entry.
 
     The sample is the first ``sample_episodes`` episodes of the first track, taken from the
-    same records (the same seeds), with bounds made by the same rule as the claim's.
+    same records (the same seeds), with bounds made by the same rule as the claim's. Bad
+    settings raise ``ValueError`` (:func:`check_claim_settings`) before anything is measured.
     """
-    bad = [m for m in metrics if m not in claimable_metrics()]
-    if bad or not metrics:
-        raise ValueError(f"metrics must be some of {claimable_metrics()}, got {list(metrics)!r}")
-    if not (isinstance(sample_episodes, int) and sample_episodes >= 1):
-        raise ValueError(f"sample_episodes must be an int >= 1, got {sample_episodes!r}")
-    if not 0.0 <= min_success <= 1.0:
-        raise ValueError(f"min_success must be in [0, 1], got {min_success!r}")
+    check_claim_settings(metrics, min_success, sample_episodes)
     tol = dict(tolerances) if tolerances is not None else resolve_tolerances()
     start = time.perf_counter()
     records = run_claim(command, progress=progress)
@@ -548,9 +555,10 @@ def _copy_atomic(src: Path, dst: Path) -> None:
         raise
 
 
-def ship(model_dir: Path, dest: Path, force: bool = False) -> Path:
-    """Copy ``model.zip``, ``vecnormalize.pkl`` (if any) and ``env_kwargs.json`` of a run's model
-    folder to the agent folder ``dest``; a folder holding another model needs ``force``."""
+def check_ship(model_dir: Path, dest: Path, force: bool = False) -> None:
+    """Raise ``ValueError`` naming the problem if :func:`ship` refuses to copy the run's model
+    folder ``model_dir`` to ``dest``: no ``model.zip`` or ``env_kwargs.json`` to copy, or
+    ``dest`` holding another model without ``force``."""
     if not (model_dir / MODEL_FILE).is_file():
         raise ValueError(f"folder {str(model_dir)!r} has no {MODEL_FILE} (is the run finished?)")
     if not (model_dir / TRAINING_SETTINGS_FILE).is_file():
@@ -558,7 +566,6 @@ def ship(model_dir: Path, dest: Path, force: bool = False) -> Path:
             f"folder {str(model_dir)!r} has no {TRAINING_SETTINGS_FILE}; the evaluation "
             "needs the training settings beside the model"
         )
-    dest.mkdir(parents=True, exist_ok=True)
     if (
         (dest / MODEL_FILE).is_file()
         and file_digests(dest) != file_digests(model_dir)
@@ -567,6 +574,19 @@ def ship(model_dir: Path, dest: Path, force: bool = False) -> Path:
         raise ValueError(
             f"ship: {str(dest)!r} already holds a different model; pass --force to replace it"
         )
+
+
+def ship(model_dir: Path, dest: Path, force: bool = False) -> Path:
+    """Copy ``model.zip``, ``vecnormalize.pkl`` (if any) and ``env_kwargs.json`` of a run's model
+    folder to the agent folder ``dest``; a folder holding another model needs ``force``
+    (:func:`check_ship` raises ``ValueError`` before anything is copied)."""
+    check_ship(model_dir, dest, force)
+    return _copy_agent(model_dir, dest)
+
+
+def _copy_agent(model_dir: Path, dest: Path) -> Path:
+    """:func:`ship` after its checks."""
+    dest.mkdir(parents=True, exist_ok=True)
     stale = dest / VECNORMALIZE_FILE
     if stale.is_file() and not (model_dir / VECNORMALIZE_FILE).is_file():
         stale.unlink()
@@ -649,18 +669,46 @@ def claim_specs(args: Args, env_kwargs: Mapping[str, Any]) -> list[tuple[str, st
     return specs
 
 
-def write_card(args: Args) -> Path:
-    """Measure the claims of ``args`` and write (or update) the agent's ``card.json``.
+@dataclass(frozen=True)
+class Prepared:
+    """A card checked and ready to measure (:func:`prepare`)."""
 
-    Returns the card's path. Claims of an existing card that are not re-measured are kept if
-    the agent's files are unchanged, dropped otherwise.
+    args: Args
+    agent: Path
+    """The agent folder the card is written to."""
+    ship_from: Path | None
+    """The run's model folder to copy to ``agent`` first (``None``: nothing to ship)."""
+    card: dict[str, Any]
+    """The card's fields other than its claims: the old card's, the run record's, the options'."""
+    files: dict[str, str]
+    """The agent's files (:func:`file_digests`) once shipped."""
+    trained: dict[str, Any]
+    """The agent's training settings (``env_kwargs.json``)."""
+    tolerances: dict[str, tuple[float, float]]
+    claims: dict[str, dict[str, Any]]
+    """Claims of the old card kept (by id); those measured replace them."""
+    commands: dict[str, str]
+    """The ``baselines.evaluate`` command of each claim to measure (by id)."""
+
+
+def prepare(args: Args) -> Prepared:
+    """Check ``args`` and what they name (the run or agent folder, its record or card, the
+    folder to ship to, the tracks, metrics and bounds) and build every claim's command, before
+    anything is copied, measured or written.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument at fault.
     """
-    for name in ("episodes", "llsf_episodes", "sample_episodes"):
+    for name in ("episodes", "llsf_episodes"):
         value = getattr(args, name)
         if value is not None and value < 1:
             raise ValueError(f"{name} must be >= 1, got {value}")
     if not args.tracks or not args.disturbances:
         raise ValueError("tracks and disturbances must name at least one value each")
+    check_claim_settings(args.metrics, args.min_success, args.sample_episodes)
+    tolerances = resolve_tolerances(args.tolerances)
     folder = Path(args.folder)
     is_run = (folder / CONFIG_FILE).is_file()
     if not is_run and not (folder / MODEL_FILE).is_file():
@@ -669,13 +717,16 @@ def write_card(args: Args) -> Path:
             f"{MODEL_FILE}), got {args.folder!r}"
         )
     record: dict[str, Any] = {}
+    ship_from = None
     if is_run:
         record = run_record(folder, args.model or "best")
         model_dir = folder / record["model"]
         if args.ship:
             if Path(args.ship).name != args.ship or args.ship in ("", ".", ".."):
                 raise ValueError(f"ship must be a folder name, got {args.ship!r}")
-            agent = ship(model_dir, Path(args.pretrained_dir) / args.ship, args.force)
+            agent = Path(args.pretrained_dir) / args.ship
+            check_ship(model_dir, agent, args.force)
+            ship_from = model_dir
         else:
             agent = model_dir
             if not (agent / MODEL_FILE).is_file():
@@ -684,8 +735,9 @@ def write_card(args: Args) -> Path:
         raise ValueError(f"ship needs a run folder (with {CONFIG_FILE}), got {args.folder!r}")
     else:
         agent = folder
+    source = agent if ship_from is None else ship_from
     old = read_card(agent) or {}
-    files = file_digests(agent)
+    files = file_digests(source)
     card: dict[str, Any] = {k: old.get(k) for k in CARD_FIELDS}
     if old.get("files") not in (None, files):
         log.info(
@@ -710,20 +762,30 @@ def write_card(args: Args) -> Path:
         )
     if card["algo"] not in ALGOS:
         raise ValueError(f"algo must be one of {list(ALGOS)}, got {card['algo']!r}")
-    trained = training_env_kwargs(agent / MODEL_FILE)
+    trained = training_env_kwargs(source / MODEL_FILE)
     if trained is None:
-        raise ValueError(f"folder {str(agent)!r} has no {TRAINING_SETTINGS_FILE}")
-    tolerances = resolve_tolerances(args.tolerances)
-    claims = {c["id"]: c for c in card.get("claims") or []}
+        raise ValueError(f"folder {str(source)!r} has no {TRAINING_SETTINGS_FILE}")
+    commands: dict[str, str] = {}
     for tracks, disturbances, episodes, seed in claim_specs(args, trained):
-        command = claim_command(
+        commands[claim_id(tracks, disturbances)] = claim_command(
             agent / MODEL_FILE, card["env_id"], card["algo"], trained, tracks, disturbances,
             episodes, seed,
         )  # fmt: skip
-        cid = claim_id(tracks, disturbances)
+    claims = {c["id"]: c for c in card.get("claims") or []}
+    return Prepared(args, agent, ship_from, card, files, trained, tolerances, claims, commands)
+
+
+def run_card(prepared: Prepared) -> Path:
+    """Ship the agent if :func:`prepare` said so, measure its claims and write its
+    ``card.json`` (atomically); returns the card's path."""
+    p, args = prepared, prepared.args
+    if p.ship_from is not None:
+        _copy_agent(p.ship_from, p.agent)
+    card, claims = dict(p.card), dict(p.claims)
+    for cid, command in p.commands.items():
         log.info("measuring %s: %s", cid, command)
         claims[cid] = make_claim(
-            command, args.metrics, args.min_success, tolerances, args.sample_episodes,
+            command, args.metrics, args.min_success, p.tolerances, args.sample_episodes,
             args.progress, cid,
         )  # fmt: skip
         c = claims[cid]
@@ -734,24 +796,39 @@ def write_card(args: Args) -> Path:
         )  # fmt: skip
     card.update(
         card_format=CARD_FORMAT,
-        name=agent.name,
-        env_kwargs=trained,
-        files=files,
+        name=p.agent.name,
+        env_kwargs=p.trained,
+        files=p.files,
         claims=list(claims.values()),
     )
     card["failing_claims"] = failing_claims(card["claims"])
-    path = atomic_write_json(agent / CARD_FILE, {k: card.get(k) for k in CARD_FIELDS})
+    path = atomic_write_json(p.agent / CARD_FILE, {k: card.get(k) for k in CARD_FIELDS})
     log.info("wrote %s", path)
     for line in card["failing_claims"]:
         log.warning("claim does not hold: %s", line)
     return path
 
 
+def write_card(args: Args) -> Path:
+    """Measure the claims of ``args`` and write (or update) the agent's ``card.json``.
+
+    Returns the card's path. Claims of an existing card that are not re-measured are kept if
+    the agent's files are unchanged, dropped otherwise. Bad arguments raise ``ValueError``
+    (:func:`prepare`) before anything is copied, measured or written.
+    """
+    return run_card(prepare(args))
+
+
 def main(argv: Sequence[str] | None = None) -> Path:
+    """Write the card the command line ``argv`` asks for; a bad argument ends it with one
+    ``error:`` line (exit status 2) before anything is copied, measured or written, while an
+    error during the measuring keeps its traceback."""
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
-    return write_card(parse_args(argv))
+    args = parse_args(argv)
+    with usage_errors():
+        prepared = prepare(args)
+    return run_card(prepared)
 
 
 if __name__ == "__main__":
-    with usage_errors():  # bad settings: the message, not a traceback
-        main()
+    main()

@@ -5,11 +5,14 @@ SB3's conventions: automatic reset on ``done``, ``infos[i]["terminal_observation
 ``infos[i]["TimeLimit.truncated"]``, plus ``is_success`` and ``episode_metrics`` on the final step
 of an episode. Wrap it in ``VecMonitor`` for episode returns and ``VecNormalize`` as usual.
 
-``seed`` and ``set_options`` act at the next ``reset()``, as in SB3's ``DummyVecEnv``; the
-options (``track``) must be the same for every sub-env, since the batch resets its robots in one
-call, and ``track`` needs ``task_pool=0`` (the default up to 16 envs). ``reset_infos`` holds
-each sub-env's ``info`` (the single env's keys) of the last ``reset()``; unlike ``DummyVecEnv``
-it is not refreshed at the automatic resets, which would cost more than the step.
+``seed`` is SB3's own ``VecEnv.seed``: ``seed(s)`` returns ``[s, s + 1, ...]`` and the next
+``reset()`` (that one only) seeds sub-env ``i`` with ``s + i``; ``seed(None)`` does the same with
+an ``s`` that SB3 draws from NumPy's global generator. ``set_options`` too acts at the next
+``reset()`` only, as in SB3's ``DummyVecEnv``; the options (``track``) must be the same for every
+sub-env, since the batch resets its robots in one call, and ``track`` needs ``task_pool=0`` (the
+default up to 16 envs). ``reset_infos`` holds each sub-env's ``info`` (the single env's keys) of
+the last ``reset()``; unlike ``DummyVecEnv`` it is not refreshed at the automatic resets, which
+would cost more than the step.
 """
 
 from __future__ import annotations
@@ -36,7 +39,8 @@ def _differ(a: dict[str, Any], b: dict[str, Any]) -> bool:
 
 def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwargs: Any):
     """An SB3 ``VecEnv`` over the native batch env of ``env_id`` (with or without the
-    ``robotino_gym/`` prefix); ``kwargs`` are env config fields and ``task_pool``."""
+    ``robotino_gym/`` prefix); ``kwargs`` are env config fields and ``task_pool``. A ``seed``
+    seeds the first ``reset()`` as ``seed(seed)`` would."""
     short = [i.split("/")[-1] for i in ENV_IDS]
     name = env_id.split("/")[-1]
     if name not in short:
@@ -52,7 +56,8 @@ def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwar
             self.env = env
             super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
             self._actions = None
-            self._seed = seed
+            if seed is not None:
+                self.seed(seed)
 
         def reset(self):
             options = self._options
@@ -61,15 +66,12 @@ def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwar
                     "set_options: the batch env resets every sub-env with the same options, "
                     f"got {options}"
                 )
-            obs, _ = self.env.reset(seed=self._seed, options=options[0] or None)
-            self._seed = None
+            seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
+            obs, _ = self.env.reset(seed=seeds, options=options[0] or None)
+            self._reset_seeds()
             self._reset_options()
             self.reset_infos = [self.env.sub_env(i).info() for i in range(self.num_envs)]
             return obs
-
-        def seed(self, seed=None):
-            self._seed = seed
-            return [None if seed is None else seed + i for i in range(self.num_envs)]
 
         def step_async(self, actions):
             self._actions = np.asarray(actions)

@@ -17,6 +17,7 @@ from robotino_gym.envs.config import (
     DEFAULT_REWARD_WEIGHTS,
     PATH_FOLLOWING_REWARD_WEIGHTS,
 )
+from robotino_gym.model import wrap_angle
 
 COSTS = ("tracking", "heading", "action_rate", "time")
 unit = st.floats(-1.0, 1.0)
@@ -227,3 +228,74 @@ def test_path_following_pays_by_the_path_covered_not_by_the_time_spent():
     planned = info["episode_metrics"]["planned_time_s"] / env.unwrapped.config.dt
     paced = ret - info["reward_terms"]["completion"]
     assert 0.8 * planned <= paced / step_max <= 1.05 * planned
+
+
+def still_episode(path_reward: str, a: np.ndarray, steps_after: int, **kwargs):
+    """A PathFollowing-v1 episode on the lane change with the constant action ``a``, until
+    ``steps_after`` steps past the planned time: the step infos and rewards."""
+    env = gym.make("robotino_gym/PathFollowing-v1", tasks="examples", path_reward=path_reward,
+                   **kwargs)  # fmt: skip
+    _, info = env.reset(seed=0, options={"track": "lane_change"})
+    core_ = env.unwrapped.core
+    duration = core_.tables.duration[core_.rows[0]]
+    out = []
+    while True:
+        _, reward, terminated, truncated, info = env.step(a)
+        assert not (terminated or truncated)
+        out.append((info, reward))
+        if info["time"] >= duration + steps_after * core_.config.dt:
+            return env, duration, out
+
+
+def test_the_path_reward_measures_the_heading_against_the_path_at_the_robot():
+    """``path_reward="path"``: the heading term compares the robot's heading with the path's at
+    its projection (:meth:`SplinePath.heading` at ``info["arc_length"]``); v1's compares it with
+    the time-indexed reference's, which turns away from a robot left at the start. (A robot
+    that stands still is paid half of each term within the planned time: the smoothness term,
+    1 for a constant action, gives that factor.)"""
+    env, duration, steps = still_episode("path", np.zeros(3, dtype=np.float32), 0)
+    path = env.unwrapped.core.tables.episodes[env.unwrapped.core.rows[0]].path
+    heading = []
+    for info, _ in steps:
+        terms = info["reward_terms"]
+        if info["time"] < duration:
+            assert terms["smoothness"] == 0.5
+            e_phi = wrap_angle(path.heading(info["arc_length"]) - info["pose"][2])
+            expected = np.mean([np.exp(-abs(e_phi) / w) for w in core.HEADING_KERNELS])
+            assert terms["heading"] / 0.5 == pytest.approx(expected, abs=1e-9)
+            heading.append(terms["heading"] / 0.5)
+    assert len(heading) > 100 and min(heading) > 0.99  # the robot keeps the path's heading
+    _, _, v1 = still_episode("reference", np.zeros(3, dtype=np.float32), 0)
+    heading_v1 = [
+        info["reward_terms"]["heading"] / 0.5 for info, _ in v1 if info["time"] < duration
+    ]
+    assert min(heading_v1) < 0.5  # the reference has turned away
+
+
+def test_the_path_reward_stops_paying_a_waiting_robot_at_the_planned_time():
+    """``path_reward="path"``: once the planned time is over, waiting short of the goal earns
+    nothing, also when the residual action has stopped the reference clock (``a[3] = -1`` with
+    ``time_warp`` 1), which in v1 keeps half of each step's terms paid until the time limit."""
+    stop_clock = np.array([0.0, 0.0, 0.0, -1.0], dtype=np.float32)
+    kwargs = {"action": "residual", "time_warp": 1.0}
+    for path_reward in ("path", "reference"):
+        _, duration, steps = still_episode(path_reward, stop_clock, 20, **kwargs)
+        assert all(info["reference_time"] == 0.0 for info, _ in steps)
+        late = [reward for info, reward in steps if info["time"] >= duration]
+        if path_reward == "path":
+            assert late and all(reward == 0.0 for reward in late)
+        else:
+            assert late and all(reward > 0.5 for reward in late)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kwargs", "match"),
+    [
+        ("robotino_gym/PathFollowing-v1", {"path_reward": "tangent"}, "path_reward must be one of"),
+        ("robotino_gym/PathFollowing-v0", {"path_reward": "path"}, "setting of reward='bounded'"),
+        ("robotino_gym/SplineTracking-v1", {"path_reward": "path"}, "setting of PathFollowing"),
+    ],
+)  # fmt: skip
+def test_the_path_reward_is_refused_where_it_has_no_meaning(env_id, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make(env_id, **kwargs)

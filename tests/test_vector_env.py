@@ -57,6 +57,14 @@ def test_sub_env_equals_single_env(env_id, kwargs):
             np.testing.assert_array_equal(obs_b[i], o)
 
 
+def test_sub_env_equals_single_env_with_the_path_reward():
+    """PathFollowing's ``path_reward="path"`` (an option of PathFollowing only)."""
+    kwargs = {"tasks": "examples", "disturbances": "realistic", "action": "residual"}
+    test_sub_env_equals_single_env(
+        "robotino_gym/PathFollowing-v1", kwargs | {"path_reward": "path"}
+    )
+
+
 def test_autoreset_same_step_reports_final_info():
     envs = gym.make_vec(IDS[0], num_envs=2, tasks="examples", max_deviation=0.01)
     envs.reset(seed=1)

@@ -101,6 +101,11 @@ class BatchCore:
         defaults = default_reward_weights(config.reward, kind)
         self.weights = {**defaults, **dict(config.reward_weights or {})}
         self.bounded = config.reward == "bounded"
+        if kind != "path" and config.path_reward != "reference":
+            raise ValueError(
+                f"path_reward={config.path_reward!r} is a setting of PathFollowing; "
+                "SplineTracking's reward follows its reference: leave path_reward 'reference'"
+            )
         self.step_max = core.bounded_step_max(self.weights) if self.bounded else 0.0
         #: names of the columns of ``terms``, the reward terms of the last step
         self.term_names = kernels.BOUNDED_TERMS if self.bounded else kernels.COST_TERMS
@@ -177,6 +182,7 @@ class BatchCore:
             "latency": d.latency_steps,
             "preview_points": cfg.preview_points,
             "prefetch": kernels.PREFETCH_AHEAD,
+            "path_reward": int(cfg.path_reward == "path"),
         }
         window = max(PROJECTION_WINDOW, 3.0 * self.scales.speed * cfg.dt)
         values = {

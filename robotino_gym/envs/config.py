@@ -27,6 +27,8 @@ RENDER_MODES = ("human", "rgb_array")
 #: Reward schemes: ``"cost"`` (v0: unbounded costs, failing charged by the forfeit term) and
 #: ``"bounded"`` (v1: every step earns between 0 and its weights' sum, success completes it).
 REWARDS = ("cost", "bounded")
+#: What PathFollowing's bounded reward follows (``EnvConfig.path_reward``).
+PATH_REWARDS = ("reference", "path")
 
 #: Default reward weights; every term is reported in ``info["reward_terms"]``.
 DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
@@ -264,6 +266,12 @@ class EnvConfig:
     reward : str, default "bounded"
         Reward scheme: ``"bounded"`` (the v1 envs: per-step terms in [0, 1], success completes
         the episode's earnings) or ``"cost"`` (the v0 envs: costs, with the ``forfeit`` term).
+    path_reward : str, default "reference"
+        What PathFollowing's bounded reward measures against: ``"reference"`` (v1): its
+        ``heading`` term the heading of the time-indexed reference, and its pace floor the
+        reference clock (which the residual action's ``a[3]`` can slow); ``"path"``: the path's
+        heading at the robot's projection on it, and the time since the start. Only with
+        ``reward="bounded"`` and PathFollowing (SplineTracking's reference is its target).
     reward_weights : mapping or None, default None
         Weights of the reward terms by name, finite numbers (names missing keep the scheme's
         defaults; an unknown name is refused). The env docstring's Rewards lists the terms.
@@ -308,6 +316,7 @@ class EnvConfig:
     time_limit_factor: float = 1.5
     settle_time: float = 3.0
     reward: str = "bounded"
+    path_reward: str = "reference"
     reward_weights: Mapping[str, float] | None = None
     render_mode: str | None = None
 
@@ -318,6 +327,12 @@ class EnvConfig:
         _one_of("reparam", self.reparam, ("exact", "thesis"))
         _one_of("disturbances", self.disturbances, DISTURBANCE_PRESETS)
         _one_of("reward", self.reward, REWARDS)
+        _one_of("path_reward", self.path_reward, PATH_REWARDS)
+        if self.path_reward != "reference" and self.reward != "bounded":
+            raise ValueError(
+                f"path_reward={self.path_reward!r} is a setting of reward='bounded', got "
+                f"reward={self.reward!r}; leave path_reward 'reference' or use reward='bounded'"
+            )
         if self.render_mode is not None:
             _one_of("render_mode", self.render_mode, RENDER_MODES)
         if (self.plant, self.action) not in MODES:

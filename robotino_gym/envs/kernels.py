@@ -148,11 +148,13 @@ ICFG = _names(
     "latency",  # steps of command latency
     "preview_points",
     "prefetch",  # robots ahead whose table lines the batch loops prefetch (0: none)
+    "path_reward",  # 1: PathFollowing's bounded reward follows the path, 0: the reference (v1)
 )
 K_KIND, K_ACTION, K_ACTION_DIM = ICFG["kind"], ICFG["action"], ICFG["action_dim"]
 K_PLANT, K_BOUNDED, K_ODOMETRY = ICFG["plant"], ICFG["bounded"], ICFG["odometry"]
 K_EXACT, K_LOCALISATION = ICFG["exact_encoders"], ICFG["localisation"]
 K_LATENCY, K_PREVIEW, K_PREFETCH = ICFG["latency"], ICFG["preview_points"], ICFG["prefetch"]
+K_PATH_REWARD = ICFG["path_reward"]
 KIND_CODES = {"tracking": 0, "path": 1}
 TRACKING, PATH = KIND_CODES["tracking"], KIND_CODES["path"]
 ACTION_CODES = {"twist": 0, "wheel_speed": 1, "voltage": 2, "residual": 3}
@@ -768,13 +770,19 @@ def step_robot(
         u, v, w = state[i, S_TWIST], state[i, S_TWIST + 1], state[i, S_TWIST + 2]
         speed = math.sqrt((u**2 + v**2) / cfg[C_MAX_SPEED] ** 2 + (w / cfg[C_MAX_YAW]) ** 2)
         bonus = steps_left * cfg[C_STEP_MAX]
-        bounded_terms(error, heading_error, speed, ended, change, delta, cfg[C_MAX_DEV],
-                      arrived, bonus, terms, i)  # fmt: skip
+        e_phi, clock = heading_error, robot[i, R_TAU]
+        if icfg[K_PATH_REWARD]:  # the path's heading at the robot's projection, the episode time
+            _, _, phi_path, _, _ = path_at(
+                coef, row, meta[row, M_SPACING], length, counts[row, N_PATH], robot[i, R_S_TRUE]
+            )
+            e_phi, clock = wrap(phi_path - state[i, S_POSE + 2]), time
+        bounded_terms(error, e_phi, speed, ended, change, delta, cfg[C_MAX_DEV], arrived, bonus,
+                      terms, i)  # fmt: skip
         if icfg[K_KIND] == PATH:
             # on the way, half of each step's terms is paid only at the planned pace or faster
             # and the other half only within the planned time; at the end of the path in full
             pace = min(max(delta * duration / dt, 0.0), 1.0)
-            floor = 0.5 if robot[i, R_TAU] < duration else 0.0
+            floor = 0.5 if clock < duration else 0.0
             factor = 1.0 if ended else floor + 0.5 * pace
             for k in range(N_BOUNDED_STEP):
                 terms[i, k] = terms[i, k] * factor

@@ -197,7 +197,8 @@ _COMMON_DOC = """
     SplineTracking, the path deviation in PathFollowing. ``e_phi`` is the heading error to the
     time-indexed reference in both tasks (in PathFollowing too: the reference's heading at the
     reference clock, not the path tangent at the robot's projection, which the observation
-    gives as the path heading error).
+    gives as the path heading error); PathFollowing with ``path_reward="path"`` measures it
+    against the path's heading at the robot's projection.
 
     ``reward="bounded"`` (v1, the default): every per-step term lies in [0, 1]
     (:func:`robotino_gym.envs.core.bounded_reward_terms`):
@@ -223,7 +224,8 @@ _COMMON_DOC = """
     ``completion`` pays for every step saved. (The residual action's ``a[3]`` sets the clock's
     rate: an agent that slows the clock keeps ``h = 1/2`` past the planned time, and one that
     stops it and waits still earns half of each step's terms until the time limit, less than
-    arriving, which ``completion`` pays.)
+    arriving, which ``completion`` pays.) With ``path_reward="path"``, ``h = 1/2`` while the
+    time since the start is within the planned time, whatever the clock.
 
     ``reward="cost"`` (v0): ``tracking = -e / 0.02 m``, ``heading = -abs(e_phi) / 0.05 rad``,
     ``action_rate = -mean((a - a_prev)^2)``, ``progress = delta s / L``, ``time = -dt /
@@ -309,7 +311,8 @@ _COMMON_DOC = """
       rewards stay reproducible (a later version would change them): PathFollowing's heading
       term compares with the time-indexed reference's heading rather than the path tangent,
       and its ``h`` follows the reference clock, which the residual action can slow, rather
-      than the time since the start.
+      than the time since the start. ``path_reward="path"`` gives both corrections as an
+      option; its default ``"reference"`` keeps v1's reward.
     * v0: the cost reward; the ``forfeit`` term and PathFollowing's progress weight of 100
       (from 20) were added before the first release. Kept so that agents trained on it run
       unchanged (``gym.make`` warns that v1 exists).

@@ -14,7 +14,9 @@ A trained model (``--policy`` a model.zip, its folder, or a train.train run fold
 evaluates best/ if there is one, else final/) runs with the env settings it was trained with
 (its env_kwargs.json) unless told otherwise: --plant, --disturbances and --env-kwargs fields
 that set only the evaluation's conditions (the plant and the disturbances) are applied and
-printed; --env-kwargs that contradict an action- or observation-defining setting are refused.
+printed; --env-kwargs that contradict an action- or observation-defining setting are refused,
+and so is an --env other than the one the model was trained on, when that is recorded (its
+env_id.json, its card.json or its run's config.yml; see baselines.saved_model).
 Several policies are compared under the same conditions (plant, disturbances, runs per track,
 tracks, seeds, and the settings that grade an episode, such as goal_tolerance and
 max_deviation): policies whose own settings would give different ones are refused unless the
@@ -60,8 +62,10 @@ from baselines.saved_model import (
     ALGOS,
     EVALUATION_FIELDS,
     TRAINING_ONLY_FIELDS,
+    check_env_id,
     load_policy,
     resolve_model,
+    trained_env_id,
     training_env_kwargs,
 )
 from robotino_gym.envs.config import DISTURBANCE_ITEMS, NONE, PLANTS, REALISTIC, EnvConfig
@@ -108,7 +112,7 @@ class Args:
     guessed from the path."""
     env: str = field(default="SplineTracking-v1", metadata={"choices": ENV_NAMES})
     """Environment: SplineTracking-v1 or PathFollowing-v1 (v0: the same tasks with the earlier
-    cost reward, for agents trained on it)."""
+    cost reward, for agents trained on it); a model that records another env id is refused."""
     tracks: str | None = None
     """``examples``, ``thesis``, ``validation`` (planned tasks from a fixed seed, which select
     the best model in training), ``llsf`` (random planned transport tasks) or a track FILE.json;
@@ -171,6 +175,9 @@ class Setting:
     """Evaluation conditions set differently from the model's training."""
     note: str | None = None
     """Which model of a run folder was picked."""
+    env_id: str | None = None
+    """The env id the model was trained on (``None``: the baseline, or no record; see
+    :func:`~baselines.saved_model.trained_env_id`)."""
 
     def describe(self, label: str) -> str | None:
         """A line naming what the evaluation took from the model and what it changed."""
@@ -198,10 +205,12 @@ def env_setting(
     command = {k: v for k, v in (("plant", args.plant), ("disturbances", args.disturbances)) if v}
     trained = None
     note = None
+    env_id = None
     recorded: dict[str, Any] = {}
     if spec != "baseline":
         model = resolve_model(spec)
         note = model.note
+        env_id = trained_env_id(model.path)
         trained = training_env_kwargs(model.path)
         if trained is not None:
             recorded = {
@@ -224,7 +233,7 @@ def env_setting(
         for k in EVALUATION_FIELDS:
             if k in kwargs and kwargs[k] != trained.get(k, DEFAULT_CONDITIONS.get(k)):
                 changed[k] = kwargs[k]
-    return Setting(kwargs, trained, changed, note)
+    return Setting(kwargs, trained, changed, note, env_id)
 
 
 def conditions(
@@ -448,6 +457,8 @@ def prepare(args: Args) -> Prepared:
     tracks_spec = args.tracks or ("thesis" if args.ablation else "examples")
     tasks, names = track_source(tracks_spec)
     settings = [env_setting(args, spec, tasks) for spec in args.policy]
+    for spec, setting in zip(args.policy, settings, strict=True):
+        check_env_id(spec, setting.env_id, env_id)
     labels = _unique_labels(args.policy)
     for setting, label in zip(settings, labels, strict=True):
         for line in (setting.note, setting.describe(label)):

@@ -7,12 +7,21 @@ A model folder (``best/`` or ``final/`` of a ``train.train`` run, or an agent fo
 ``model.zip``              the SB3 model (:meth:`BaseAlgorithm.save`)
 ``vecnormalize.pkl``       its VecNormalize observation statistics, when it was trained behind them
 ``env_kwargs.json``        the EnvConfig fields it was trained with (the evaluation's defaults)
+``env_id.json``            the env id it was trained on, ``{"env_id": "robotino_gym/..."}``
+                           (``train.train``'s models; its ``checkpoints/`` hold one for all;
+                           earlier runs and shipped agents have none: see below)
 ``card.json``              an agent card (``train.card``; shipped agents only)
 =========================  ==================================================================
 
-:func:`save_model` writes the first three (``train.train``), :func:`load_policy` reads them
+:func:`save_model` writes the first four (``train.train``), :func:`load_policy` reads them
 (``baselines.evaluate``, ``train.compare``, ``train.card``); a run folder given in place of a
 model resolves to its ``best/`` model, else its ``final/`` one (:func:`resolve_model`).
+
+The env id a model was trained on (:func:`trained_env_id`) is read from ``env_id.json`` beside
+it, else from the ``env_id`` of the ``card.json`` in its folder, else, for a model in
+``best/``, ``final/`` or ``checkpoints/`` of a ``train.train`` run folder, from the run's
+``config.yml``; a bare ``model.zip`` records none. :func:`check_env_id` refuses to run a model
+in another env id (another task, or another version of the same task).
 """
 
 from __future__ import annotations
@@ -33,7 +42,7 @@ from baselines.policy import CascadePolicy
 from robotino_gym._optional import require
 from robotino_gym.envs.config import DISTURBANCE_ITEMS, EnvConfig
 from robotino_gym.io import atomic_path
-from robotino_gym.scripting import write_json
+from robotino_gym.scripting import ENV_NAMES, canonical_env_id, short_env_id, write_json
 
 log = logging.getLogger("baselines.saved_model")
 
@@ -41,11 +50,17 @@ MODEL_FILE = "model.zip"
 VECNORMALIZE_FILE = "vecnormalize.pkl"
 #: The env settings a model was trained with (see :func:`training_env_kwargs`).
 TRAINING_SETTINGS_FILE = "env_kwargs.json"
+#: The env id a model was trained on (see :func:`trained_env_id`).
+ENV_ID_FILE = "env_id.json"
 CARD_FILE = "card.json"
 #: The files of a model folder that make the agent (``vecnormalize.pkl`` when present).
 AGENT_FILES = (MODEL_FILE, VECNORMALIZE_FILE, TRAINING_SETTINGS_FILE)
 #: Model folders of a training run, in the order a run folder is resolved.
 RUN_MODELS = ("best", "final")
+#: A training run's configuration, in the run folder (``train.run_folder.RunConfig``).
+RUN_CONFIG_FILE = "config.yml"
+#: A training run's checkpoints, in the run folder (``train.run_folder.save_checkpoint``).
+CHECKPOINT_FOLDER = "checkpoints"
 #: SB3 algorithm names and their classes in ``stable_baselines3``.
 ALGOS = {"ppo": "PPO", "sac": "SAC", "td3": "TD3"}
 #: EnvConfig fields of a training distribution only: an evaluation leaves them out
@@ -75,19 +90,35 @@ def vecnormalize_path(model_path: str | os.PathLike[str]) -> Path:
     return Path(model_path).with_name(VECNORMALIZE_FILE)
 
 
-def save_model(model: Any, path: str | os.PathLike[str], env_kwargs: Mapping[str, Any]) -> None:
+def save_model(
+    model: Any,
+    path: str | os.PathLike[str],
+    env_kwargs: Mapping[str, Any],
+    env_id: str | None = None,
+) -> None:
     """Save an SB3 ``model`` to ``path`` (``.../model.zip``) with the env settings it was
-    trained with (``env_kwargs.json``) and, if its env is normalised, its VecNormalize
-    statistics (``vecnormalize.pkl``), each file written whole; the model comes last."""
+    trained with (``env_kwargs.json``), the env id it was trained on (``env_id.json``, see
+    :func:`write_env_id`; ``None``: not recorded) and, if its env is normalised, its
+    VecNormalize statistics (``vecnormalize.pkl``), each file written whole; the model comes
+    last."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_json(path.with_name(TRAINING_SETTINGS_FILE), dict(env_kwargs))
+    if env_id is not None:
+        write_env_id(path, env_id)
     vec_normalize = model.get_vec_normalize_env()
     if vec_normalize is not None:
         with atomic_path(vecnormalize_path(path)) as tmp:
             vec_normalize.save(str(tmp))
     with atomic_path(path) as tmp:
         model.save(str(tmp))
+
+
+def write_env_id(model_path: str | os.PathLike[str], env_id: str) -> Path:
+    """Record beside the model at ``model_path`` the env id it was trained on: ``env_id.json``
+    in its folder, ``{"env_id": <the registered id>}`` (one file for all the models of a
+    folder, such as a run's checkpoints, which share their env). Returns the file."""
+    return write_json(Path(model_path).with_name(ENV_ID_FILE), {"env_id": canonical_env_id(env_id)})
 
 
 # ============================================================================ loading
@@ -102,6 +133,57 @@ def read_card(folder: str | os.PathLike[str]) -> dict[str, Any] | None:
     """The agent card (``card.json``) of a model folder, or ``None``."""
     path = Path(folder) / CARD_FILE
     return dict(json.loads(path.read_text())) if path.is_file() else None
+
+
+def trained_env_id(model_path: str | os.PathLike[str]) -> str | None:
+    """The registered id of the env the model at ``model_path`` was trained on, or ``None``
+    when nothing beside it records one.
+
+    Read from the first of: ``env_id.json`` beside the model (:func:`write_env_id`; what
+    ``train.train`` writes), the ``env_id`` of the ``card.json`` in its folder (a shipped
+    agent), the ``env_id`` of the ``config.yml`` of the ``train.train`` run folder whose
+    ``best/``, ``final/`` or ``checkpoints/`` holds it (runs saved before ``env_id.json``).
+
+    Raises
+    ------
+    ValueError
+        Naming the file, if it cannot be read or records an id that is not registered.
+    """
+    path = Path(model_path)
+    folder = path.parent
+    sources = [path.with_name(ENV_ID_FILE), folder / CARD_FILE]
+    if folder.name in (*RUN_MODELS, CHECKPOINT_FOLDER):
+        sources.append(folder.parent / RUN_CONFIG_FILE)
+    for source in sources:
+        if not source.is_file():
+            continue
+        try:
+            recorded = _recorded_env_id(source)
+        except ValueError as exc:
+            raise ValueError(f"policy: cannot read {str(source)!r}: {exc}") from None
+        if recorded is None:
+            continue
+        if not isinstance(recorded, str) or short_env_id(recorded) not in ENV_NAMES:
+            raise ValueError(
+                f"policy: {str(source)!r} records env_id {recorded!r}, which must be one of "
+                f"{list(ENV_NAMES)} (prefix optional)"
+            )
+        return canonical_env_id(recorded)
+    return None
+
+
+def _recorded_env_id(source: Path) -> Any:
+    """The ``env_id`` entry of a JSON file, or of a YAML one (``.yml``), or ``None``."""
+    text = source.read_text()
+    if source.suffix == ".yml":
+        yaml = require("yaml")
+        try:
+            record = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ValueError(f"not valid YAML ({exc})") from None
+    else:
+        record = json.loads(text)  # json.JSONDecodeError is a ValueError
+    return record.get("env_id") if isinstance(record, dict) else None
 
 
 @dataclass(frozen=True)
@@ -225,8 +307,9 @@ def load_policy(spec: str, env: Any, algo: str | None = None) -> Any:
         model or run folder (:func:`resolve_model`). A ``vecnormalize.pkl`` beside the model
         is applied to the observations.
     env:
-        The environment the policy will act in: its action- and observation-defining settings
-        (:data:`ACTION_MEANING_FIELDS`) and spaces are checked against the model's.
+        The environment the policy will act in: its env id (:func:`check_env_id`), its action-
+        and observation-defining settings (:data:`ACTION_MEANING_FIELDS`) and its spaces are
+        checked against the model's.
     algo:
         ``"ppo"``, ``"sac"`` or ``"td3"``; default: the one recorded in the model file
         (:func:`saved_algo`), else guessed from the path (:func:`guess_algo`). One that
@@ -238,6 +321,9 @@ def load_policy(spec: str, env: Any, algo: str | None = None) -> Any:
     algo = None if algo is None else algo.lower()
     if algo is not None and algo not in ALGOS:
         raise ValueError(f"algo must be one of {list(ALGOS)}, got {algo!r}")
+    env_spec = getattr(env, "spec", None)
+    if env_spec is not None:
+        check_env_id(spec, trained_env_id(path), env_spec.id)
     check_training_settings(spec, env, training_env_kwargs(path))
     sb3 = require("stable_baselines3")
     saved = saved_algo(path)
@@ -260,6 +346,21 @@ def load_policy(spec: str, env: Any, algo: str | None = None) -> Any:
         with stats.open("rb") as f:
             return NormalizedPolicy(model, pickle.load(f))
     return model
+
+
+def check_env_id(spec: str, trained: str | None, env_id: str) -> None:
+    """Refuse to run policy ``spec``, trained on the env ``trained`` (:func:`trained_env_id`),
+    in the env ``env_id``: another task, or another version of the same task (``-v0`` and
+    ``-v1`` reward differently). Ids are compared canonical (:func:`canonical_env_id`);
+    ``trained=None`` (no record) is not checked. The ``ValueError`` names both ids and the
+    fix, ``--env``."""
+    if trained is None or canonical_env_id(trained) == canonical_env_id(env_id):
+        return
+    was = short_env_id(canonical_env_id(trained))
+    raise ValueError(
+        f"policy {spec!r} was trained on {was}, not {short_env_id(canonical_env_id(env_id))}; "
+        f"pass --env {was}"
+    )
 
 
 def check_training_settings(spec: str, env: Any, trained: Mapping[str, Any] | None) -> None:

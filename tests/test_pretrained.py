@@ -212,7 +212,7 @@ def test_path_following_agent_arrives_sooner_than_the_baseline_within_20_mm():
 
 
 def test_spline_tracking_agent_tracks_the_reference_closer_than_the_baseline():
-    agent, base = agent_and_baseline("ppo_residual_splinetracking_realistic", "SplineTracking-v0")
+    agent, base = agent_and_baseline("ppo_residual_splinetracking_realistic", "SplineTracking-v1")
     assert agent["rms_tracking_error_mm"] < 0.5 * base["rms_tracking_error_mm"]
     assert agent["max_path_error_mm"] < 10.0
 

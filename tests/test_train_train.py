@@ -18,7 +18,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import LinearSchedule
 
-from baselines.saved_model import NormalizedPolicy, load_policy
+from baselines.saved_model import NormalizedPolicy, load_policy, trained_env_id
 from robotino_gym.scripting import build_parser, canonical_env_id, field_docs
 from train import callbacks, run_folder, zoo
 from train import train as tt
@@ -284,6 +284,12 @@ def test_tiny_run_writes_a_complete_run_folder(
         assert (run / sub / "model.zip").is_file() and (run / sub / "vecnormalize.pkl").is_file()
         settings = json.loads((run / sub / "env_kwargs.json").read_text())
         assert settings == cfg.env_kwargs and settings["action"] == "residual"
+    # the env id beside every model, so that it is known without the run folder around it
+    (run / "config.yml").rename(run / "config.yml.away")
+    for model in ("best/model.zip", "final/model.zip", "checkpoints/rl_model_1000_steps.zip"):
+        recorded = json.loads((run / model).with_name("env_id.json").read_text())
+        assert recorded == {"env_id": ENV_ID} and trained_env_id(run / model) == ENV_ID
+    (run / "config.yml.away").rename(run / "config.yml")
     assert list((run / "tb").rglob("events.out.tfevents.*"))
     monitors = {"native": ["native_0.monitor.csv"], "dummy": ["0.monitor.csv", "1.monitor.csv"]}
     assert sorted(p.name for p in (run / "monitor").iterdir()) == monitors[vec_env]

@@ -61,11 +61,16 @@ class StepAligned:
 
 
 class AtomicCheckpointCallback(StepAligned, CheckpointCallback):
-    """SB3's CheckpointCallback (same file names) writing each file whole."""
+    """SB3's CheckpointCallback (same file names) writing each file whole, and beside them the
+    env id ``env_id`` the model trains on (:func:`~train.run_folder.save_checkpoint`)."""
+
+    def __init__(self, *args: Any, env_id: str, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.env_id = env_id
 
     def _on_step(self) -> bool:
         if self.n_calls % self.save_freq == 0:
-            save_checkpoint(self.model, Path(self.save_path))
+            save_checkpoint(self.model, Path(self.save_path), self.env_id)
         return True
 
 
@@ -133,7 +138,8 @@ class BaselineEvalCallback(StepAligned, EvalCallback):
     observation statistics) on the same seeded episodes as ``baseline``, appends a line to
     ``evaluations.jsonl`` and ``evaluations.npz``, prints one line, records ``eval/*`` in
     TensorBoard and keeps the best model by selection score (see :func:`score_records`), with
-    its VecNormalize statistics.
+    its VecNormalize statistics, the env settings ``env_kwargs`` and the env id ``env_id`` it
+    trains with (:func:`~baselines.saved_model.save_model`).
     """
 
     def __init__(
@@ -144,6 +150,7 @@ class BaselineEvalCallback(StepAligned, EvalCallback):
         run_dir: Path,
         eval_freq: int,
         env_kwargs: Mapping[str, Any],
+        env_id: str,
         history: Sequence[Mapping[str, Any]] = (),
     ) -> None:
         super().__init__(
@@ -157,6 +164,7 @@ class BaselineEvalCallback(StepAligned, EvalCallback):
         self.baseline = dict(baseline)
         self.run_dir = run_dir
         self.env_kwargs = dict(env_kwargs)
+        self.env_id = env_id
         #: training wall time [s] logged before this session (a resumed run continues it)
         self._time_before = float(history[-1].get("time_s", 0.0)) if history else 0.0
         for line in history:
@@ -214,7 +222,7 @@ class BaselineEvalCallback(StepAligned, EvalCallback):
         best = agent["selection_score"] > self.best_mean_reward
         if best:
             self.best_mean_reward = agent["selection_score"]
-            save_model(self.model, self.run_dir / BEST_MODEL, self.env_kwargs)
+            save_model(self.model, self.run_dir / BEST_MODEL, self.env_kwargs, self.env_id)
             write_json(self.run_dir / BEST_SCORE, {"timesteps": self.num_timesteps, **agent})
         echo(
             f"eval @ {self.num_timesteps} steps: agent {describe(agent)} | "

@@ -13,12 +13,14 @@ The run folder ``{run_dir}/{env}__{algo}__{seed}__{time}`` holds:
                                   the steps and the training wall time (``time_s``, evaluations
                                   included) at which it ran
 ``best/model.zip``                best model on the held-out tracks, with its observation
-``best/vecnormalize.pkl``         statistics and env settings (:mod:`baselines.saved_model`;
-``best/env_kwargs.json``          ``python -m baselines.evaluate --policy RUN_FOLDER`` reads
-``best/score.json``               them) and its evaluation
+``best/vecnormalize.pkl``         statistics, env settings and env id
+``best/env_kwargs.json``          (:mod:`baselines.saved_model`; ``python -m baselines.evaluate
+``best/env_id.json``              --policy RUN_FOLDER`` reads them) and its evaluation
+``best/score.json``
 ``final/``                        the same for the model at the end of training
 ``checkpoints/``                  ``rl_model_{steps}_steps.zip`` with ``rl_model_vecnormalize_*``
-                                  and (off-policy) ``rl_model_replay_buffer_*`` (SB3's names)
+                                  and (off-policy) ``rl_model_replay_buffer_*`` (SB3's names),
+                                  and one ``env_id.json`` for them all
 ``tb/``, ``monitor/``             TensorBoard logs, per-worker episode CSVs
 ``train_stats.json``              steps, wall time and throughput of the last session
 ================================  ================================================================
@@ -50,6 +52,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from baselines.rollout import read_records
+from baselines.saved_model import CHECKPOINT_FOLDER, RUN_CONFIG_FILE, write_env_id
 from robotino_gym.envs import EnvConfig
 from robotino_gym.envs.config import TASK_SOURCES
 from robotino_gym.io import atomic_path, atomic_write_text
@@ -73,14 +76,14 @@ class RunArgs(Protocol):
 
 
 # Files of a run folder (see train.train's docstring).
-CONFIG_FILE = "config.yml"
+CONFIG_FILE = RUN_CONFIG_FILE
 META_FILE = "meta.json"
 BASELINE_FILE = "baseline_eval.json"
 EVAL_LOG = "evaluations.jsonl"
 BEST_MODEL = "best/model.zip"
 BEST_SCORE = "best/score.json"
 FINAL_MODEL = "final/model.zip"
-CHECKPOINT_DIR = "checkpoints"
+CHECKPOINT_DIR = CHECKPOINT_FOLDER
 CHECKPOINT_PREFIX = "rl_model"
 STATS_FILE = "train_stats.json"
 
@@ -191,10 +194,12 @@ def _checkpoint_files(folder: Path, steps: int) -> tuple[Path, Path, Path]:
     )
 
 
-def save_checkpoint(model: BaseAlgorithm, folder: Path) -> Checkpoint:
-    """Model, VecNormalize statistics and replay buffer, under SB3's CheckpointCallback names."""
+def save_checkpoint(model: BaseAlgorithm, folder: Path, env_id: str) -> Checkpoint:
+    """Model, VecNormalize statistics and replay buffer, under SB3's CheckpointCallback names,
+    and the env id ``env_id`` the model trains on (``env_id.json``, one for the folder)."""
     folder.mkdir(parents=True, exist_ok=True)
     model_path, vn_path, rb_path = _checkpoint_files(folder, model.num_timesteps)
+    write_env_id(model_path, env_id)
     vec_normalize = model.get_vec_normalize_env()
     if vec_normalize is not None:
         with atomic_path(vn_path) as tmp:

@@ -342,6 +342,7 @@ def run_session(session: Session, callbacks: Sequence[BaseCallback] = ()) -> Pat
                 run_dir,
                 max(args.eval_freq // cfg.n_envs, 1),
                 cfg.env_kwargs,
+                cfg.env_id,
                 history=resume_history(run_dir, checkpoint.steps) if checkpoint else (),
             )
         )
@@ -356,6 +357,7 @@ def run_session(session: Session, callbacks: Sequence[BaseCallback] = ()) -> Pat
                 CHECKPOINT_PREFIX,
                 save_replay_buffer=cfg.off_policy,
                 save_vecnormalize=normalize is not None,
+                env_id=cfg.env_id,
             )
         )
 
@@ -373,7 +375,7 @@ def run_session(session: Session, callbacks: Sequence[BaseCallback] = ()) -> Pat
                 reset_num_timesteps=checkpoint is None,
             )
     except KeyboardInterrupt:
-        saved = save_checkpoint(model, run_dir / CHECKPOINT_DIR)
+        saved = save_checkpoint(model, run_dir / CHECKPOINT_DIR, cfg.env_id)
         echo(f"interrupted: checkpoint at {saved.steps} steps; continue with --resume {run_dir}")
         raise
     finally:
@@ -392,7 +394,7 @@ def run_session(session: Session, callbacks: Sequence[BaseCallback] = ()) -> Pat
         env.close()
         if eval_env is not None:
             eval_env.close()
-    save_model(model, run_dir / FINAL_MODEL, cfg.env_kwargs)
+    save_model(model, run_dir / FINAL_MODEL, cfg.env_kwargs, cfg.env_id)
     echo(
         f"done: {model.num_timesteps} steps in {wall:.0f} s ({steps / max(wall, 1e-9):.0f} steps/s)"
     )

@@ -262,7 +262,8 @@ def conditions(
 #: and observations mean (its own; but ``max_deviation``, which also ends an episode, is a
 #: condition), the reward (no metric reads it), training-only fields and the render mode.
 NOT_CONDITIONS = frozenset(
-    {"tasks", "plant", "disturbances", *DISTURBANCE_ITEMS, "reward", "reward_weights"}
+    {"tasks", "plant", "disturbances", *DISTURBANCE_ITEMS, "reward", "path_reward"}
+    | {"reward_weights"}
     | {"render_mode", *TRAINING_ONLY_FIELDS}
     | set(ACTION_MEANING_FIELDS) - {"max_deviation"}
 )

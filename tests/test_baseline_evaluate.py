@@ -609,6 +609,10 @@ def test_settings_that_decide_an_episode_count_as_conditions(trained_run, tmp_pa
     assert evaluate.conditions(
         "SplineTracking-v1", settings[0].env_kwargs, 1, "examples", ablation=False
     ) == evaluate.conditions("SplineTracking-v1", {}, 1, "examples", ablation=False)
+    path = {"path_reward": "path"}  # nor is what PathFollowing's reward follows
+    assert evaluate.conditions(
+        "PathFollowing-v1", path, 1, "examples", ablation=False
+    ) == evaluate.conditions("PathFollowing-v1", {}, 1, "examples", ablation=False)
 
 
 def test_disturbance_items_and_plants_count_as_conditions(trained_run, tmp_path):

@@ -38,7 +38,10 @@ beyond which the wheels slip (``--bound-a-max`` sets another).
 Files in OUT: ``trials.jsonl`` (one line per finished trial, flushed and synced), ``best.json``
 (the best feasible settings so far, written atomically after every improvement; its
 ``env_kwargs`` go straight into ``--env-kwargs`` of ``python -m baselines.evaluate``),
-``evaluation.jsonl`` (the final episodes) and ``summary.json``.
+``evaluation.jsonl`` (the final episodes) and ``summary.json``. An OUT holding trials is refused
+without ``--resume``, and with it if they were run with other settings; this and every other bad
+setting ends the script with one error line before anything is written, while an error during
+the search or the evaluation keeps its traceback.
 """
 
 from __future__ import annotations
@@ -500,11 +503,9 @@ def _best(records: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
     return dict(min(feasible, key=lambda r: (r["value"], r["trial"]))) if feasible else None
 
 
-def run_search(args: Args, train: Sequence[Task], out: Path) -> dict[str, Any]:
-    """Run the trials (appending each to ``OUT/trials.jsonl``); returns the search's figures."""
-    optuna = require("optuna")
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    key = search_key(args, train)
+def recorded_trials(args: Args, out: Path) -> list[dict[str, Any]]:
+    """The trials recorded in ``OUT/trials.jsonl``; raises ``ValueError`` if there are any and
+    ``--resume`` is not given."""
     trials_path = out / TRIALS_FILE
     previous = read_records(trials_path)
     if previous and not args.resume:
@@ -512,14 +513,32 @@ def run_search(args: Args, train: Sequence[Task], out: Path) -> dict[str, Any]:
             f"out: {trials_path} already holds {len(previous)} trial(s); pass --resume to "
             "continue them, or choose another --out"
         )
+    return previous
+
+
+def check_resumed(previous: Sequence[Mapping[str, Any]], key: str, out: Path) -> None:
+    """Raise ``ValueError`` if a recorded trial was run with other settings (another
+    :func:`search_key` than ``key``)."""
     others = [r for r in previous if r.get("key") != key]
     if others:
         raise ValueError(
-            f"resume: {len(others)} trial(s) in {trials_path} were run with other settings "
+            f"resume: {len(others)} trial(s) in {out / TRIALS_FILE} were run with other settings "
             "(tasks, plant, disturbances, profiles, constraint or sampler seed); choose another "
             "--out"
         )
-    records = sorted(previous, key=lambda r: r["trial"])
+
+
+def run_search(
+    args: Args, train: Sequence[Task], out: Path, previous: Sequence[Mapping[str, Any]] = ()
+) -> dict[str, Any]:
+    """Run the trials (appending each to ``OUT/trials.jsonl``) after the ``previous`` ones
+    (:func:`recorded_trials`, of the same settings: :func:`check_resumed`); returns the
+    search's figures."""
+    optuna = require("optuna")
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    key = search_key(args, train)
+    trials_path = out / TRIALS_FILE
+    records = sorted((dict(r) for r in previous), key=lambda r: r["trial"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         # a resumed search continues from its trials with a new seed, so that the sampler's
@@ -576,7 +595,7 @@ def run_search(args: Args, train: Sequence[Task], out: Path) -> dict[str, Any]:
             bar.update(record, best, used)
     finally:
         bar.close()
-    this_run = [r for r in records if r not in previous]
+    this_run = records[len(previous) :]
     return {
         "key": key,
         "records": records,
@@ -788,27 +807,42 @@ def _skipped_text(seeds: Sequence[int]) -> str:
 
 
 # ============================================================================ main
-def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    """Run the search and the evaluation of the command line ``argv``; returns the summary."""
-    args = parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
-    begin = time.perf_counter()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    require("optuna")
+@dataclass
+class Prepared:
+    """A tuning run checked and ready to run (:func:`prepare`): its tasks, the trials it
+    continues and its output folder."""
 
+    args: Args
+    out: Path
+    train: list[Task]
+    """The training tasks."""
+    train_skipped: list[int]
+    """Seeds of the training range skipped (their task is an excluded track)."""
+    previous: list[dict[str, Any]]
+    """Trials recorded in ``OUT/trials.jsonl`` with the same settings (``--resume``)."""
+    groups: list[tuple[str, str, list[Task]]]
+    """``(label, source, tasks)`` of the evaluation: comparison tracks, then held-out tasks."""
+    holdout: list[Task]
+    holdout_skipped: list[int]
+    begin: float
+
+
+def prepare(args: Args) -> Prepared:
+    """Check ``args`` and what they name (the output folder and the trials it holds, the
+    training, comparison and held-out tasks) and draw the tasks, then create the output folder;
+    a bad one raises ``ValueError`` naming it, with nothing written."""
+    begin = time.perf_counter()
+    require("optuna")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out: {str(out)!r} is not a folder")
+    previous = recorded_trials(args, out)
     excluded = packaged_paths()
     train, train_skipped, train_paths = llsf_tasks(
         args, args.train_seed, args.train_tasks, excluded
     )
-    search = run_search(args, train, out)
-    best = search["best"]
-
-    followers: dict[str, dict[str, Any]] = {}
-    if best is not None:
-        followers["tuned"] = dict(best["params"])
-    followers["default"] = dict(DEFAULT_FOLLOWER)
-    episodes = args.comparison_episodes or (1 if args.disturbances == "none" else 10)
+    check_resumed(previous, search_key(args, train), out)
+    episodes = comparison_episodes(args)
     groups: list[tuple[str, str, list[Task]]] = []
     for source in COMPARISON_SOURCES:
         names = [t.name for t in (example_tracks() if source == "examples" else thesis_tracks())]
@@ -827,7 +861,31 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                 f"training seeds {min(train_seeds)}-{max(train_seeds)}"
             )
         groups.append(("holdout", "llsf", holdout))
-    evaluation, evaluation_s = evaluate_settings(args, followers, groups, out, search["key"])
+    out.mkdir(parents=True, exist_ok=True)
+    return Prepared(
+        args, out, train, train_skipped, previous, groups, holdout, holdout_skipped, begin
+    )
+
+
+def comparison_episodes(args: Args) -> int:
+    """Episodes per comparison track: ``--comparison-episodes``, else 1 without disturbances
+    and 10 with."""
+    return args.comparison_episodes or (1 if args.disturbances == "none" else 10)
+
+
+def run_tuning(prepared: Prepared) -> dict[str, Any]:
+    """Run a prepared tuning: the search, the evaluation of the best and the default settings
+    and ``summary.json``; prints the report and returns the summary."""
+    p = prepared
+    args, out, train, begin = p.args, p.out, p.train, p.begin
+    search = run_search(args, train, out, p.previous)
+    best = search["best"]
+
+    followers: dict[str, dict[str, Any]] = {}
+    if best is not None:
+        followers["tuned"] = dict(best["params"])
+    followers["default"] = dict(DEFAULT_FOLLOWER)
+    evaluation, evaluation_s = evaluate_settings(args, followers, p.groups, out, search["key"])
 
     default_train = next(
         (r for r in search["records"] if r["params"] == DEFAULT_FOLLOWER and r["episodes"]), None
@@ -865,7 +923,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "training": {
             "tasks": len(train),
             "seeds": [train[0].seed, train[-1].seed],
-            "skipped_seeds": train_skipped,
+            "skipped_seeds": p.train_skipped,
             "mean_bound_s": float(np.mean([t.bound_s for t in train])),
             "followers": {
                 name: {k: r[k] for k in TRAINING_FIGURES} for name, r in training_followers.items()
@@ -873,10 +931,10 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         },
         "search": {k: v for k, v in search.items() if k not in ("records", "best")},
         "evaluation": {
-            "comparison_episodes_per_track": episodes,
+            "comparison_episodes_per_track": comparison_episodes(args),
             "holdout_tasks": args.holdout_tasks,
-            "holdout_seeds": [holdout[0].seed, holdout[-1].seed] if holdout else None,
-            "holdout_skipped_seeds": holdout_skipped,
+            "holdout_seeds": [p.holdout[0].seed, p.holdout[-1].seed] if p.holdout else None,
+            "holdout_skipped_seeds": p.holdout_skipped,
             **summarise_evaluation(evaluation, args.max_deviation_mm),
         },
         "budget": {
@@ -897,6 +955,17 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     return summary
 
 
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """Tune as the command line ``argv`` says; returns the summary. A bad argument or setting
+    ends it with one ``error:`` line (exit status 2) before anything is written
+    (:func:`prepare`), while an error during the search or the evaluation keeps its
+    traceback."""
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    args = parse_args(argv)
+    with usage_errors():
+        prepared = prepare(args)
+    return run_tuning(prepared)
+
+
 if __name__ == "__main__":
-    with usage_errors():  # bad settings: one error line and exit status 2, as argparse
-        main()
+    main()

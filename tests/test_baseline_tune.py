@@ -3,11 +3,16 @@
 import dataclasses
 import json
 import math
+import runpy
+import sys
+from collections.abc import Callable
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
+import baselines.rollout
 import robotino_gym  # noqa: F401  (registers the environments)
 from baselines import tune
 from baselines.rollout import run_episodes
@@ -159,7 +164,7 @@ def test_llsf_tasks_skip_excluded_tracks():
     assert [t.seed for t in tasks] == [1002, 1003]
 
 
-def test_tiny_tune_run(tmp_path, capsys):
+def test_tiny_tune_run(tmp_path, capsys, usage_error):
     out = tmp_path / "tune"
     argv = ["--trials", "3", "--train-tasks", "2", "--holdout-tasks", "2", "--budget-minutes",
             "1", "--out", str(out), "--no-progress"]  # fmt: skip
@@ -183,12 +188,106 @@ def test_tiny_tune_run(tmp_path, capsys):
     assert "bound s" in printed and "budget: search 3 trials" in printed
 
     # an existing record is not run into without --resume; with it, nothing is repeated
-    with pytest.raises(ValueError, match="--resume"):
-        tune.main(argv)
+    assert "--resume" in usage_error(tune.main, argv)
     again = tune.main([*argv, "--resume"])
     assert len((out / "trials.jsonl").read_text().splitlines()) == 3
     assert again["best"] == summary["best"]
     assert again["evaluation"]["tracks"] == summary["evaluation"]["tracks"]
+
+
+#: A search of one trial on one training task, no held-out tasks.
+TINY = ["--trials", "1", "--train-tasks", "1", "--holdout-tasks", "0", "--budget-minutes", "1",
+        "--no-progress"]  # fmt: skip
+
+
+def run_script(monkeypatch: pytest.MonkeyPatch) -> Callable[[list[str]], object]:
+    """``python -m baselines.tune ARGV``, run in this process (so that the test can patch what
+    the script imports)."""
+
+    def script(argv: list[str]) -> object:
+        monkeypatch.setattr(sys, "argv", ["baselines.tune", *argv])
+        monkeypatch.delitem(sys.modules, "baselines.tune", raising=False)  # runpy: a new copy
+        return runpy.run_module("baselines.tune", run_name="__main__", alter_sys=True)
+
+    return script
+
+
+def _snapshot(path: Path) -> dict[str, str] | str | None:
+    """The files of a folder, a file's text, or ``None`` if nothing is there."""
+    if path.is_dir():
+        return {p.name: p.read_text() for p in sorted(path.iterdir())}
+    return path.read_text() if path.exists() else None
+
+
+@pytest.mark.parametrize(
+    ("record", "more", "message"),
+    [
+        pytest.param(
+            {"key": "x", "trial": 0}, [], "already holds 1 trial(s); pass --resume", id="trials"
+        ),
+        pytest.param(
+            {"key": "x", "trial": 0}, ["--resume"], "were run with other settings", id="resume"
+        ),
+        pytest.param(None, [], "is not a folder", id="out-file"),
+        pytest.param(
+            None,
+            ["--holdout-tasks", "1", "--holdout-seed", "1001"],
+            "overlap the training seeds",
+            id="holdout-overlap",
+        ),
+    ],
+)
+def test_bad_settings_are_a_usage_error_before_anything_is_written(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    usage_error: Callable[..., str],
+    record: dict | None,
+    more: list[str],
+    message: str,
+) -> None:
+    out = tmp_path / "tune"
+    if message == "is not a folder":
+        out.write_text("a file")
+    elif record is not None:
+        out.mkdir()
+        (out / tune.TRIALS_FILE).write_text(json.dumps(record) + "\n")
+    else:  # the held-out tasks overlap once seed 1000 is skipped: 1000 is in the training range
+        monkeypatch.setattr(tune, "packaged_paths", lambda: [_waypoints(1000)])
+    before = _snapshot(out)
+
+    def no_trials(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a trial was run")
+
+    monkeypatch.setattr(tune, "drive", no_trials)
+    argv = [*TINY, "--out", str(out), *more]
+    assert message in usage_error(tune.main, argv)
+    if "overlap" not in message:  # the script itself (that one needs this module's patch)
+        monkeypatch.setattr(baselines.rollout, "append_record", no_trials)
+        assert message in usage_error(run_script(monkeypatch), argv)
+    assert _snapshot(out) == before
+
+
+def _waypoints(seed: int) -> np.ndarray:
+    env = gym.make(tune.ENV_ID, tasks="llsf")
+    env.reset(seed=seed)
+    waypoints = np.asarray(env.unwrapped.episode.path.waypoints, dtype=float)
+    env.close()
+    return waypoints
+
+
+def test_an_error_during_the_tuning_keeps_its_traceback(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def broken(*args: object, **kwargs: object) -> None:
+        raise ValueError("a bug inside the search")
+
+    monkeypatch.setattr(tune, "append_record", broken)
+    monkeypatch.setattr(baselines.rollout, "append_record", broken)  # for the script's own copy
+    argv = [*TINY, "--comparison-episodes", "1", "--out", str(tmp_path / "tune")]
+    with pytest.raises(ValueError, match="a bug inside the search"):
+        tune.main(argv)
+    with pytest.raises(ValueError, match="a bug inside the search"):
+        run_script(monkeypatch)(argv)
 
 
 @pytest.mark.parametrize(

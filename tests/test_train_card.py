@@ -229,6 +229,58 @@ def test_shipping_over_another_model_is_refused_before_anything_is_copied(
     assert (dest / agent_card.MODEL_FILE).read_bytes() == b"another model"
 
 
+@pytest.mark.parametrize(
+    ("first", "second", "cid", "advice"),
+    [
+        ("a/heldout.json", "b/heldout.json", "heldout/none", "rename one"),
+        ("examples", "b/examples.json", "examples/none", "rename the track file"),
+        ("a/llsf.json", "llsf", "llsf/none", "rename the track file"),
+    ],
+)
+def test_tracks_of_one_claim_id_are_a_usage_error(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    usage_error: Callable[..., str],
+    short_track_file: Path,
+    first: str,
+    second: str,
+    cid: str,
+    advice: str,
+) -> None:
+    folder = tmp_path / "agent"
+    shutil.copytree(AGENT, folder)
+    shipped_card = (AGENT / agent_card.CARD_FILE).read_text()
+    tracks = []
+    for spec in (first, second):
+        if spec in baselines.rollout.TRACK_SOURCES:
+            tracks.append(spec)
+            continue
+        path = tmp_path / spec
+        path.parent.mkdir(exist_ok=True)
+        shutil.copyfile(short_track_file, path)
+        tracks.append(str(path))
+    monkeypatch.setattr(baselines.rollout, "run_episodes", no_measuring)
+    monkeypatch.setattr(agent_card, "run_episodes", no_measuring)
+    argv = ["--folder", str(folder), "--tracks", *tracks, "--disturbances", "none", "realistic"]
+    line = usage_error(agent_card.main, argv)
+    assert line == (
+        f"error: tracks: {tracks[0]!r} and {tracks[1]!r} give the same claim id {cid!r}; {advice}\n"
+    )
+    assert (folder / agent_card.CARD_FILE).read_text() == shipped_card
+
+
+def test_one_track_file_named_twice_is_one_claim(tmp_path: Path, short_track_file: Path) -> None:
+    folder = tmp_path / "agent"
+    shutil.copytree(AGENT, folder)
+    path = tmp_path / "a" / "short.json"
+    path.parent.mkdir()
+    shutil.copyfile(short_track_file, path)
+    again = str(tmp_path / "a" / "." / "short.json")
+    args = agent_card.parse_args(["--folder", str(folder), "--tracks", str(path), again,
+                                  "--disturbances", "none"])  # fmt: skip
+    assert list(agent_card.prepare(args).commands) == ["short/none"]
+
+
 def test_an_error_while_measuring_keeps_its_traceback(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, short_track_file: Path
 ) -> None:

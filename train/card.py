@@ -174,7 +174,8 @@ class Args:
     """With --ship: replace an agent folder holding a different model."""
     tracks: list[str] = field(default_factory=lambda: list(DEFAULT_TRACKS))
     """Track sources of the claims: examples, thesis, llsf (random planned tasks, from
-    --llsf-seed) or track files; one claim per source and disturbance preset."""
+    --llsf-seed) or track files; one claim per source and disturbance preset, named
+    {source}/{preset}, a track file by its stem (two sources of one name are refused)."""
     disturbances: list[str] = field(
         default_factory=lambda: list(DEFAULT_DISTURBANCES),
         metadata={"choices": ("none", "realistic")},
@@ -425,6 +426,24 @@ def claim_id(tracks: str, disturbances: str) -> str:
     """``examples/none``; a track file by its stem."""
     name = tracks if tracks in TRACK_SOURCES else Path(tracks).stem
     return f"{name}/{disturbances}"
+
+
+def check_claim_ids(tracks: Sequence[str], disturbances: str) -> None:
+    """Raise ``ValueError`` naming both if two of ``tracks`` give one claim id
+    (:func:`claim_id`): two track files of one stem (``a/heldout.json``, ``b/heldout.json``),
+    or a track file named after a track source (``my/examples.json``). One file named twice
+    (``a.json``, ``./a.json``) is one claim."""
+    seen: dict[str, tuple[str, str]] = {}
+    for spec in tracks:
+        cid = claim_id(spec, disturbances)
+        where = spec if spec in TRACK_SOURCES else _relative(Path(spec))
+        first, first_where = seen.setdefault(cid, (spec, where))
+        if first_where != where:
+            sources = first in TRACK_SOURCES or spec in TRACK_SOURCES
+            raise ValueError(
+                f"tracks: {first!r} and {spec!r} give the same claim id {cid!r}; "
+                + ("rename the track file" if sources else "rename one")
+            )
 
 
 def claim_command(
@@ -707,6 +726,7 @@ def prepare(args: Args) -> Prepared:
             raise ValueError(f"{name} must be >= 1, got {value}")
     if not args.tracks or not args.disturbances:
         raise ValueError("tracks and disturbances must name at least one value each")
+    check_claim_ids(args.tracks, args.disturbances[0])
     check_claim_settings(args.metrics, args.min_success, args.sample_episodes)
     tolerances = resolve_tolerances(args.tolerances)
     folder = Path(args.folder)

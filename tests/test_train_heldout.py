@@ -67,7 +67,7 @@ def _near(a: np.ndarray, b: np.ndarray, tol: float = 1e-3) -> bool:
 
 def test_help_documents_every_option() -> None:
     text = " ".join(ho.build_parser(ho.Args, "python -m train.heldout").format_help().split())
-    for option in ("--runs", "--tasks", "--seed", "--max-draws", "--out"):
+    for option in ("--runs", "--tasks", "--seed", "--max-draws", "--out", "--force"):
         assert option in text
     assert "task_pool 0" in text and "resumed run" in text
     args = ho.parse_args(["--runs", "a", "b"])
@@ -178,6 +178,33 @@ def test_runs_without_an_enumerable_pool_are_refused(
     assert not out.exists()
     with pytest.raises(ValueError, match=r"runs: run folder .* has no config\.yml"):
         ho.check(ho.Args(runs=[str(tmp_path)], out=str(out)))
+
+
+def test_an_existing_out_file_needs_force(
+    run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, usage_error: Callable[..., str]
+) -> None:
+    out = tmp_path / "heldout.json"
+    out.write_text("an earlier held-out set")
+    argv = ["--runs", str(run), "--tasks", "1", "--seed", str(CANDIDATE_SEED), "--out", str(out)]
+
+    def no_drawing(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a pool was rebuilt or a task drawn")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(ho, "run_pool", no_drawing)
+        patch.setattr(ho, "draw_heldout", no_drawing)
+        err = usage_error(ho.main, argv)
+    assert err.startswith(f"error: out: {str(out)!r} already exists") and "--force" in err
+    assert out.read_text() == "an earlier held-out set"
+
+    assert ho.main([*argv, "--force"]) == out
+    (track,) = load_tracks(out)
+    assert track.name.endswith(f"_seed{CANDIDATE_SEED}")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["heldout.json"]  # no temporary left
+    folder = tmp_path / "folder.json"
+    folder.mkdir()
+    err = usage_error(ho.main, [*argv[:-1], str(folder), "--force"])
+    assert err.startswith(f"error: out: {str(folder)!r} is a folder")
 
 
 def test_default_pool_above_16_envs(tmp_path: Path) -> None:

@@ -19,7 +19,9 @@ rounds them, each lies within 1 mm of the other's (:class:`PathSet`): the planne
 path on different layouts with different rounding errors, which can fall on either side of a
 rounding step. The kept tasks are written as a track file (the format of
 ``robotino_gym/field/data/validation.json``) at the limits the env drew them with, named
-``{start}_to_{goal}_seed{seed}`` after the reset seed that drew them.
+``{start}_to_{goal}_seed{seed}`` after the reset seed that drew them. The file is written
+atomically; an existing ``--out`` (an earlier held-out set, which comparisons and cards may
+name) is refused before anything is drawn, unless ``--force``.
 
 Runs whose training tasks cannot be enumerated are refused: a task pool of 0 (also the default
 up to 16 envs) draws a fresh task at every reset, and so do single-env sessions
@@ -94,7 +96,11 @@ class Args:
     max_draws: int | None = None
     """Candidates drawn at most before giving up (None: 50 per held-out task)."""
     out: str = "runs/heldout.json"
-    """Track file to write (the format of robotino_gym/field/data/validation.json)."""
+    """Track file to write (the format of robotino_gym/field/data/validation.json); an
+    existing one needs --force."""
+    force: bool = False
+    """Replace an existing --out file (an earlier held-out set, which comparisons and cards
+    may name)."""
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:
@@ -342,7 +348,8 @@ def draw_heldout(
 
 # ---------------------------------------------------------------------------- command line
 def check(args: Args) -> None:
-    """Check ``args`` and the runs they name before any pool is rebuilt or task drawn.
+    """Check ``args``, the output file (an existing one needs ``force``) and the runs they name
+    before any pool is rebuilt or task drawn.
 
     Raises
     ------
@@ -353,6 +360,13 @@ def check(args: Args) -> None:
         raise ValueError("runs: give at least one run folder")
     if not args.out:
         raise ValueError("out must be a file path, got an empty string")
+    out = Path(args.out)
+    if out.is_dir():
+        raise ValueError(f"out: {str(out)!r} is a folder; give the track file to write")
+    if out.exists() and not args.force:
+        raise ValueError(
+            f"out: {str(out)!r} already exists; pass --force to replace it, or another --out"
+        )
     check_counts(args.tasks, args.seed, args.max_draws)
     task_settings(args.runs)
     for run in args.runs:
@@ -360,8 +374,8 @@ def check(args: Args) -> None:
 
 
 def heldout(args: Args) -> tuple[Path, list[RunPool], Draw]:
-    """Rebuild the runs' pools, draw the held-out tasks and write them to ``args.out``; bad
-    arguments raise ``ValueError`` (:func:`check`) first."""
+    """Rebuild the runs' pools, draw the held-out tasks and write them to ``args.out``
+    (atomically); bad arguments raise ``ValueError`` (:func:`check`) first."""
     check(args)
     return _draw(args)
 

@@ -389,6 +389,28 @@ def test_resume_restores_the_replay_buffer(files: dict[str, Path], tmp_path: Pat
     assert SAC.load(run / "final" / "model.zip").num_timesteps == 2000
 
 
+def test_a_session_is_new_or_resumes_a_run_at_its_checkpoint(
+    files: dict[str, Path], tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    args = _args(files, "ppo", tmp_path)
+    assert tt.prepare(args).resumed is None
+    cfg = tt.RunConfig.from_args(args)
+    run = run_folder.new_run_folder(cfg, tmp_path)
+    cfg.save(run)
+    folder = run / run_folder.CHECKPOINT_DIR
+    folder.mkdir()
+    for name in ("rl_model_2000_steps.zip", "rl_model_vecnormalize_2000_steps.pkl"):
+        (folder / name).write_bytes(b"")  # complete as far as the names go; never loaded
+    session = tt.prepare(tt.Args(resume=str(run)))
+    assert session.resumed == tt.Resumed(run, tt.latest_checkpoint(run, cfg))
+    assert session.resumed.checkpoint.steps == cfg.total_timesteps == 2000
+    # a run trained to its budget: nothing is built or written
+    before = sorted(p.relative_to(run) for p in run.rglob("*"))
+    assert tt.run_session(session) == run
+    assert "already trained 2000 of 2000 steps" in capfd.readouterr().out
+    assert sorted(p.relative_to(run) for p in run.rglob("*")) == before
+
+
 def test_resume_needs_a_checkpoint(files: dict[str, Path], tmp_path: Path) -> None:
     cfg = tt.RunConfig.from_args(_args(files, "ppo", tmp_path))
     run = run_folder.new_run_folder(cfg, tmp_path)

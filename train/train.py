@@ -28,7 +28,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -75,6 +75,7 @@ from train.zoo import ALGOS, algo_kwargs
 
 __all__ = [
     "Args",
+    "Resumed",
     "RunConfig",
     "Session",
     "latest_checkpoint",
@@ -210,6 +211,13 @@ def _build_model(
     return model
 
 
+class Resumed(NamedTuple):
+    """Where a resumed session continues: the run's folder and its last complete checkpoint."""
+
+    run_dir: Path
+    checkpoint: Checkpoint
+
+
 @dataclass(frozen=True)
 class Session:
     """One training session, its arguments checked (:func:`prepare`)."""
@@ -217,10 +225,9 @@ class Session:
     args: Args
     """The session's arguments (resumed: the run's own, with this session's SESSION_ARGS)."""
     cfg: RunConfig
-    checkpoint: Checkpoint | None = None
-    """Where a resumed session starts (``None``: a new run)."""
-    run_dir: Path | None = None
-    """A resumed run's folder (``None``: a new run, whose folder the session creates)."""
+    resumed: Resumed | None = None
+    """The run folder and checkpoint a resumed session continues from (``None``: a new run,
+    whose folder the session creates)."""
 
 
 def prepare(args: Args) -> Session:
@@ -248,13 +255,13 @@ def prepare(args: Args) -> Session:
     except ValueError as exc:
         raise ValueError(f"resume: {exc}") from None
     session = {k: getattr(args, k) for k in SESSION_ARGS}
-    resumed = Args(**{**cfg.args, **session})
+    run_args = Args(**{**cfg.args, **session})
     checkpoint = latest_checkpoint(run_dir, cfg)
     if checkpoint is None:
         raise ValueError(
             f"resume: run folder {str(run_dir)!r} has no complete checkpoint to resume"
         )
-    return Session(resumed, cfg, checkpoint, run_dir)
+    return Session(run_args, cfg, Resumed(run_dir, checkpoint))
 
 
 def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
@@ -268,10 +275,11 @@ def train(args: Args, callbacks: Sequence[BaseCallback] = ()) -> Path:
 
 def run_session(session: Session, callbacks: Sequence[BaseCallback] = ()) -> Path:
     """Run a session :func:`prepare` made; returns the run folder (see :func:`train`)."""
-    args, cfg, checkpoint = session.args, session.cfg, session.checkpoint
+    args, cfg = session.args, session.cfg
     torch.set_num_threads(args.torch_threads)
-    if session.run_dir is not None and checkpoint is not None:
-        run_dir = session.run_dir
+    checkpoint: Checkpoint | None = None
+    if session.resumed is not None:
+        run_dir, checkpoint = session.resumed
         if checkpoint.steps >= cfg.total_timesteps:
             echo(f"{run_dir}: already trained {checkpoint.steps} of {cfg.total_timesteps} steps")
             return run_dir

@@ -59,6 +59,8 @@ AGENT_FILES = (MODEL_FILE, VECNORMALIZE_FILE, TRAINING_SETTINGS_FILE)
 RUN_MODELS = ("best", "final")
 #: A training run's configuration, in the run folder (``train.run_folder.RunConfig``).
 RUN_CONFIG_FILE = "config.yml"
+#: A training run's provenance (git commit, versions, command line), in the run folder.
+RUN_META_FILE = "meta.json"
 #: A training run's checkpoints, in the run folder (``train.run_folder.save_checkpoint``).
 CHECKPOINT_FOLDER = "checkpoints"
 #: SB3 algorithm names and their classes in ``stable_baselines3``.
@@ -142,7 +144,9 @@ def trained_env_id(model_path: str | os.PathLike[str]) -> str | None:
     Read from the first of: ``env_id.json`` beside the model (:func:`write_env_id`; what
     ``train.train`` writes), the ``env_id`` of the ``card.json`` in its folder (a shipped
     agent), the ``env_id`` of the ``config.yml`` of the ``train.train`` run folder whose
-    ``best/``, ``final/`` or ``checkpoints/`` holds it (runs saved before ``env_id.json``).
+    ``best/``, ``final/`` or ``checkpoints/`` holds it (runs saved before ``env_id.json``; a
+    folder is a run folder when it holds both ``config.yml`` and ``meta.json``, and an
+    unreadable ``config.yml`` there records nothing).
 
     Raises
     ------
@@ -152,14 +156,18 @@ def trained_env_id(model_path: str | os.PathLike[str]) -> str | None:
     path = Path(model_path)
     folder = path.parent
     sources = [path.with_name(ENV_ID_FILE), folder / CARD_FILE]
-    if folder.name in (*RUN_MODELS, CHECKPOINT_FOLDER):
-        sources.append(folder.parent / RUN_CONFIG_FILE)
+    run = folder.parent
+    in_run = folder.name in (*RUN_MODELS, CHECKPOINT_FOLDER) and (run / RUN_META_FILE).is_file()
+    if in_run:
+        sources.append(run / RUN_CONFIG_FILE)
     for source in sources:
         if not source.is_file():
             continue
         try:
             recorded = _recorded_env_id(source)
         except ValueError as exc:
+            if source.name == RUN_CONFIG_FILE:
+                continue  # the run's own record, not one beside the model
             raise ValueError(f"policy: cannot read {str(source)!r}: {exc}") from None
         if recorded is None:
             continue

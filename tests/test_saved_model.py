@@ -40,7 +40,6 @@ def test_the_shipped_agents_record_their_cards_env_id() -> None:
     assert folders
     for folder in folders:
         card = json.loads((folder / saved_model.CARD_FILE).read_text())
-        assert not (folder / saved_model.ENV_ID_FILE).exists()  # the card alone records it
         assert trained_env_id(folder / saved_model.MODEL_FILE) == f"robotino_gym/{card['env_id']}"
 
 
@@ -53,6 +52,8 @@ def test_the_env_id_is_read_beside_the_model_then_the_card_then_the_run(tmp_path
         model.write_bytes(b"")
     assert trained_env_id(best) is None  # a run folder without its config.yml
     (run / "config.yml").write_text("algo: ppo\nenv_id: robotino_gym/PathFollowing-v0\n")
+    assert trained_env_id(best) is None  # nor its meta.json: not taken for a run folder
+    (run / "meta.json").write_text("{}")
     assert trained_env_id(best) == "robotino_gym/PathFollowing-v0"
     assert trained_env_id(checkpoint) == "robotino_gym/PathFollowing-v0"
     (run / "best" / saved_model.CARD_FILE).write_text(json.dumps({"env_id": "PathFollowing-v1"}))
@@ -68,6 +69,15 @@ def test_the_env_id_is_read_beside_the_model_then_the_card_then_the_run(tmp_path
     bare = tmp_path / "model.zip"
     bare.write_bytes(b"")
     assert trained_env_id(bare) is None
+
+
+def test_an_unreadable_run_config_records_nothing(tmp_path: Path) -> None:
+    """The run's config.yml is the run's record, not one beside the model: one that cannot be
+    read leaves the model without a recorded env id, as if it were not there."""
+    (tmp_path / "best").mkdir()
+    (tmp_path / "meta.json").write_text("{}")
+    (tmp_path / "config.yml").write_text("env_id: [unclosed\n")
+    assert trained_env_id(tmp_path / "best" / "model.zip") is None
 
 
 def test_a_bad_record_is_refused_naming_its_file(tmp_path: Path) -> None:

@@ -82,6 +82,9 @@ def test_ship_copies_the_model_and_writes_its_card(
     assert '--env-kwargs \'{"action": "residual", "time_warp": 1.0}\'' in claim["command"]
     assert claim["sample"] == {**claim["sample"], "tracks": ["short_bend"], "episodes": 1}
     assert card["failing_claims"] == []
+    assert json.loads((shipped / "pf" / "env_id.json").read_text()) == {
+        "env_id": "robotino_gym/PathFollowing-v0"
+    }
 
     # the agent folder alone: the record comes from its card, the claims are re-measured
     update = ["--folder", str(shipped / "pf"), "--notes", "x", "--seed", "5"]
@@ -299,3 +302,29 @@ def test_an_error_while_measuring_keeps_its_traceback(
     with pytest.raises(ValueError, match="a bug inside the rollout"):
         run_script(monkeypatch)(argv)
     assert (folder / agent_card.CARD_FILE).read_text() == shipped_card
+
+
+def test_a_card_does_not_change_the_env_id_its_model_records(
+    run: Path, tmp_path: Path, short_track_file: Path, usage_error: Callable[..., str]
+) -> None:
+    """An --env that contradicts the record (the run's config.yml, the card it would replace)
+    is refused before anything is copied or measured; shipping over an agent of another env id
+    (--force) measures the new one under its own id, not the old card's."""
+    shipped = tmp_path / "pretrained"
+    ship = ["--folder", str(run), "--model", "final", "--ship", "pf", "--pretrained-dir"]
+    ship += [str(shipped), *options(short_track_file)]
+    message = usage_error(agent_card.main, [*ship, "--env", "PathFollowing-v1"])
+    assert message.startswith("error: env: ") and "trained on PathFollowing-v0, not " in message
+    assert not shipped.exists()
+    agent = tmp_path / "agent"
+    shutil.copytree(AGENT, agent)  # its card records PathFollowing-v0
+    before = (agent / agent_card.CARD_FILE).read_text()
+    update = ["--folder", str(agent), "--env", "SplineTracking-v1", *options(short_track_file)]
+    assert "not SplineTracking-v1" in usage_error(agent_card.main, update)
+    assert (agent / agent_card.CARD_FILE).read_text() == before
+    # a folder whose old card names another env, replaced by a run of PathFollowing-v0
+    (shipped / "pf").mkdir(parents=True)
+    (shipped / "pf" / agent_card.CARD_FILE).write_text(json.dumps({"env_id": "SplineTracking-v1"}))
+    (shipped / "pf" / "model.zip").write_bytes(b"another model")
+    card = json.loads(agent_card.main([*ship, "--force"]).read_text())
+    assert card["env_id"] == "PathFollowing-v0" and card["claims"][0]["holds"]

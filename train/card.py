@@ -16,7 +16,10 @@ the same command (the first episodes of its first track) with its own values and
 Given a run folder of ``train.train`` (``config.yml``, ``meta.json``, ``train_stats.json``), the
 training record is read from it; given an agent folder without a run record, from its existing
 card and the options. ``--ship NAME`` first copies the run's ``best/`` (or ``final/``) model with
-its ``vecnormalize.pkl`` and ``env_kwargs.json`` to ``train/pretrained/NAME/``. The claims are
+its ``vecnormalize.pkl`` and ``env_kwargs.json`` to ``train/pretrained/NAME/`` and writes the
+run's env id beside it (``env_id.json``). A card never changes the env id its model records
+(beside it, in the card it replaces or in its run's ``config.yml``): an ``--env`` that
+contradicts it is refused. The claims are
 measured in-process with :func:`baselines.rollout.run_episodes` and
 :func:`baselines.rollout.overall`, exactly as the command would; the card is written atomically.
 By default every agent claims success (at least :data:`DEFAULT_MIN_SUCCESS`) and its errors on
@@ -63,7 +66,9 @@ from baselines.saved_model import (
     TRAINING_SETTINGS_FILE,
     VECNORMALIZE_FILE,
     read_card,
+    trained_env_id,
     training_env_kwargs,
+    write_env_id,
 )
 from robotino_gym.envs.config import DISTURBANCE_ITEMS
 from robotino_gym.io import atomic_write_json
@@ -782,6 +787,12 @@ def prepare(args: Args) -> Prepared:
         )
     if card["algo"] not in ALGOS:
         raise ValueError(f"algo must be one of {list(ALGOS)}, got {card['algo']!r}")
+    recorded = trained_env_id(source / MODEL_FILE)  # beside the model, its card or its run's
+    if recorded is not None and short_env_id(recorded) != card["env_id"]:
+        raise ValueError(
+            f"env: {str(source)!r} records that its model was trained on "
+            f"{short_env_id(recorded)}, not {card['env_id']}; a card does not change that record"
+        )
     trained = training_env_kwargs(source / MODEL_FILE)
     if trained is None:
         raise ValueError(f"folder {str(source)!r} has no {TRAINING_SETTINGS_FILE}")
@@ -796,11 +807,13 @@ def prepare(args: Args) -> Prepared:
 
 
 def run_card(prepared: Prepared) -> Path:
-    """Ship the agent if :func:`prepare` said so, measure its claims and write its
-    ``card.json`` (atomically); returns the card's path."""
+    """Ship the agent if :func:`prepare` said so (its files and ``env_id.json``), measure its
+    claims and write its ``card.json`` (atomically); returns the card's path."""
     p, args = prepared, prepared.args
     if p.ship_from is not None:
         _copy_agent(p.ship_from, p.agent)
+        # the env id beside the model, so that no card the folder held before is read for it
+        write_env_id(p.agent / MODEL_FILE, p.card["env_id"])
     card, claims = dict(p.card), dict(p.claims)
     for cid, command in p.commands.items():
         log.info("measuring %s: %s", cid, command)

@@ -22,6 +22,7 @@ import argparse
 import ast
 import contextlib
 import dataclasses
+import importlib
 import inspect
 import itertools
 import os
@@ -36,6 +37,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, TypeVar, cast, get_args, get_origin, get_type_hints
 
+import gymnasium as gym
 import numpy as np
 
 import robotino_gym
@@ -251,6 +253,16 @@ def canonical_env_id(name: str) -> str:
     if full not in robotino_gym.ENV_IDS:
         raise ValueError(f"env must be one of {list(ENV_NAMES)} (prefix optional), got {name!r}")
     return full
+
+
+def task_kind(env_id: str) -> str:
+    """The task of a registered id (with or without its prefix): ``"tracking"``
+    (SplineTracking) or ``"path"`` (PathFollowing), the env class's ``kind``."""
+    entry_point = gym.spec(canonical_env_id(env_id)).entry_point
+    assert isinstance(entry_point, str)  # robotino_gym registers its classes by name
+    module, name = entry_point.split(":")
+    kind: str = getattr(importlib.import_module(module), name).kind
+    return kind
 
 
 def short_env_id(env_id: str) -> str:

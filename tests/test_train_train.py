@@ -464,6 +464,10 @@ def test_train_says_when_the_budget_is_rounded_up(
         (["--hyperparams", '{"learnin_rate": 1}'], "error: hyperparams: ['learnin_rate'] are not"),
         (["--hyperparams", '{"seed": 1}'], "error: hyperparams: ['seed'] are set by train.train"),
         (["--env-kwargs", '{"actoin": "twist"}'], "error: env_kwargs: unknown config field"),
+        (
+            ["--env", "SplineTracking-v1", "--env-kwargs", '{"path_reward": "path"}'],
+            "error: env_kwargs: path_reward='path' is a setting of PathFollowing",
+        ),
         (["--eval-tasks", "nope.json"], "error: eval_tasks: tasks must be one of"),
         (["--resume", "nope"], "error: resume: run folder 'nope' has no config.yml"),
         (["--task-pool", "4", "--vec-env", "dummy"], "error: task_pool must be"),

@@ -52,11 +52,11 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from baselines.rollout import read_records
-from baselines.saved_model import CHECKPOINT_FOLDER, RUN_CONFIG_FILE, write_env_id
+from baselines.saved_model import CHECKPOINT_FOLDER, RUN_CONFIG_FILE, RUN_META_FILE, write_env_id
 from robotino_gym.envs import EnvConfig
-from robotino_gym.envs.config import TASK_SOURCES
+from robotino_gym.envs.config import TASK_SOURCES, check_task_settings
 from robotino_gym.io import atomic_path, atomic_write_text
-from robotino_gym.scripting import canonical_env_id, new_folder, short_env_id
+from robotino_gym.scripting import canonical_env_id, new_folder, short_env_id, task_kind
 from train.zoo import ALGOS, CONFIG_DIR, check_hyperparams, load_hyperparams, normalize_kwargs
 
 
@@ -77,7 +77,7 @@ class RunArgs(Protocol):
 
 # Files of a run folder (see train.train's docstring).
 CONFIG_FILE = RUN_CONFIG_FILE
-META_FILE = "meta.json"
+META_FILE = RUN_META_FILE
 BASELINE_FILE = "baseline_eval.json"
 EVAL_LOG = "evaluations.jsonl"
 BEST_MODEL = "best/model.zip"
@@ -125,8 +125,8 @@ class RunConfig:
             eval_tasks = str(Path(eval_tasks).resolve())  # usable from any working directory
         eval_env_kwargs = env_kwargs | {"tasks": eval_tasks}
         for name, kwargs in (("env_kwargs", env_kwargs), ("eval_tasks", eval_env_kwargs)):
-            try:
-                EnvConfig.from_kwargs(**kwargs)  # fail now, not in a worker
+            try:  # fail now, not in a worker
+                check_task_settings(EnvConfig.from_kwargs(**kwargs), task_kind(env_id))
             except ValueError as exc:
                 raise ValueError(f"{name}: {exc}") from None
         check_hyperparams(args.algo, raw)  # fail now, not once the envs are built

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robotino_gym.envs import core, kernels
-from robotino_gym.envs.config import NONE, EnvConfig, default_reward_weights
+from robotino_gym.envs.config import NONE, EnvConfig, check_task_settings, default_reward_weights
 from robotino_gym.envs.kernels import (
     F_COLLISION,
     F_SUCCESS,
@@ -101,11 +101,7 @@ class BatchCore:
         defaults = default_reward_weights(config.reward, kind)
         self.weights = {**defaults, **dict(config.reward_weights or {})}
         self.bounded = config.reward == "bounded"
-        if kind != "path" and config.path_reward != "reference":
-            raise ValueError(
-                f"path_reward={config.path_reward!r} is a setting of PathFollowing; "
-                "SplineTracking's reward follows its reference: leave path_reward 'reference'"
-            )
+        check_task_settings(config, kind)
         self.step_max = core.bounded_step_max(self.weights) if self.bounded else 0.0
         #: names of the columns of ``terms``, the reward terms of the last step
         self.term_names = kernels.BOUNDED_TERMS if self.bounded else kernels.COST_TERMS

@@ -501,6 +501,17 @@ def resolve_disturbances(config: EnvConfig) -> Disturbances:
     return d
 
 
+def check_task_settings(config: EnvConfig, kind: str) -> None:
+    """Refuse the settings of ``config`` that belong to the other task than ``kind``
+    (``"tracking"``: SplineTracking, ``"path"``: PathFollowing), raising ``ValueError`` naming
+    the field."""
+    if kind != "path" and config.path_reward != "reference":
+        raise ValueError(
+            f"path_reward={config.path_reward!r} is a setting of PathFollowing; "
+            "SplineTracking's reward follows its reference: leave path_reward 'reference'"
+        )
+
+
 def _one_of(name: str, value: Any, allowed: Sequence[str]) -> None:
     if value not in allowed:
         raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")

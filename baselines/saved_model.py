@@ -8,8 +8,9 @@ A model folder (``best/`` or ``final/`` of a ``train.train`` run, or an agent fo
 ``vecnormalize.pkl``       its VecNormalize observation statistics, when it was trained behind them
 ``env_kwargs.json``        the EnvConfig fields it was trained with (the evaluation's defaults)
 ``env_id.json``            the env id it was trained on, ``{"env_id": "robotino_gym/..."}``
-                           (``train.train``'s models; its ``checkpoints/`` hold one for all;
-                           earlier runs and shipped agents have none: see below)
+                           (``train.train``'s best and final models and the agents
+                           ``train.card --ship`` copies; a run's checkpoints, earlier runs and
+                           the agents in ``train/pretrained/`` have none: see below)
 ``card.json``              an agent card (``train.card``; shipped agents only)
 =========================  ==================================================================
 
@@ -119,7 +120,7 @@ def save_model(
 def write_env_id(model_path: str | os.PathLike[str], env_id: str) -> Path:
     """Record beside the model at ``model_path`` the env id it was trained on: ``env_id.json``
     in its folder, ``{"env_id": <the registered id>}`` (one file for all the models of a
-    folder, such as a run's checkpoints, which share their env). Returns the file."""
+    folder). Returns the file."""
     return write_json(Path(model_path).with_name(ENV_ID_FILE), {"env_id": canonical_env_id(env_id)})
 
 
@@ -144,7 +145,8 @@ def trained_env_id(model_path: str | os.PathLike[str]) -> str | None:
     Read from the first of: ``env_id.json`` beside the model (:func:`write_env_id`; what
     ``train.train`` writes), the ``env_id`` of the ``card.json`` in its folder (a shipped
     agent), the ``env_id`` of the ``config.yml`` of the ``train.train`` run folder whose
-    ``best/``, ``final/`` or ``checkpoints/`` holds it (runs saved before ``env_id.json``; a
+    ``best/``, ``final/`` or ``checkpoints/`` holds it (checkpoints, and runs saved before
+    ``env_id.json``; a
     folder is a run folder when it holds both ``config.yml`` and ``meta.json``, and an
     unreadable ``config.yml`` there records nothing).
 

@@ -27,8 +27,6 @@ import numpy as np
 import pytest
 import yaml
 
-from baselines.saved_model import ENV_ID_FILE
-
 REPO = Path(__file__).resolve().parents[1]
 #: The thesis tracks, 3 episodes each, motor plant with every realistic disturbance.
 EVALUATION = ["--tracks", "thesis", "--episodes", "3", "--no-plots", "--no-progress",
@@ -290,8 +288,7 @@ def test_killed_training_logs_each_evaluation_once(killed_training) -> None:
 def test_killed_training_leaves_no_partial_checkpoint(killed_training) -> None:
     run = killed_training["run"]
     names = sorted(p.name for p in (run / "checkpoints").iterdir())
-    assert ENV_ID_FILE in names  # the env the checkpoints were trained on, one for all
-    complete = [n for n in names if not n.startswith(".") and n != ENV_ID_FILE]
+    complete = [n for n in names if not n.startswith(".")]
     steps = sorted({int(n.split("_")[-2]) for n in complete})
     assert steps == list(range(CHECKPOINT_FREQ, TOTAL + 1, CHECKPOINT_FREQ))
     for s in steps:  # each checkpoint is a whole set of files

@@ -284,9 +284,12 @@ def test_tiny_run_writes_a_complete_run_folder(
         assert (run / sub / "model.zip").is_file() and (run / sub / "vecnormalize.pkl").is_file()
         settings = json.loads((run / sub / "env_kwargs.json").read_text())
         assert settings == cfg.env_kwargs and settings["action"] == "residual"
-    # the env id beside every model, so that it is known without the run folder around it
+    # the env id beside the best and the final model, so that it is known without the run
+    # folder around them; a checkpoint's is the run's own (config.yml)
+    checkpoint = run / "checkpoints" / "rl_model_1000_steps.zip"
+    assert trained_env_id(checkpoint) == ENV_ID and not checkpoint.with_name("env_id.json").exists()
     (run / "config.yml").rename(run / "config.yml.away")
-    for model in ("best/model.zip", "final/model.zip", "checkpoints/rl_model_1000_steps.zip"):
+    for model in ("best/model.zip", "final/model.zip"):
         recorded = json.loads((run / model).with_name("env_id.json").read_text())
         assert recorded == {"env_id": ENV_ID} and trained_env_id(run / model) == ENV_ID
     (run / "config.yml.away").rename(run / "config.yml")

@@ -61,16 +61,11 @@ class StepAligned:
 
 
 class AtomicCheckpointCallback(StepAligned, CheckpointCallback):
-    """SB3's CheckpointCallback (same file names) writing each file whole, and beside them the
-    env id ``env_id`` the model trains on (:func:`~train.run_folder.save_checkpoint`)."""
-
-    def __init__(self, *args: Any, env_id: str, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.env_id = env_id
+    """SB3's CheckpointCallback (same file names) writing each file whole."""
 
     def _on_step(self) -> bool:
         if self.n_calls % self.save_freq == 0:
-            save_checkpoint(self.model, Path(self.save_path), self.env_id)
+            save_checkpoint(self.model, Path(self.save_path))
         return True
 
 

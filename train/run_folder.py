@@ -19,8 +19,7 @@ The run folder ``{run_dir}/{env}__{algo}__{seed}__{time}`` holds:
 ``best/score.json``
 ``final/``                        the same for the model at the end of training
 ``checkpoints/``                  ``rl_model_{steps}_steps.zip`` with ``rl_model_vecnormalize_*``
-                                  and (off-policy) ``rl_model_replay_buffer_*`` (SB3's names),
-                                  and one ``env_id.json`` for them all
+                                  and (off-policy) ``rl_model_replay_buffer_*`` (SB3's names)
 ``tb/``, ``monitor/``             TensorBoard logs, per-worker episode CSVs
 ``train_stats.json``              steps, wall time and throughput of the last session
 ================================  ================================================================
@@ -52,7 +51,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from baselines.rollout import read_records
-from baselines.saved_model import CHECKPOINT_FOLDER, RUN_CONFIG_FILE, RUN_META_FILE, write_env_id
+from baselines.saved_model import CHECKPOINT_FOLDER, RUN_CONFIG_FILE, RUN_META_FILE
 from robotino_gym.envs import EnvConfig
 from robotino_gym.envs.config import TASK_SOURCES, check_task_settings
 from robotino_gym.io import atomic_path, atomic_write_text
@@ -194,12 +193,11 @@ def _checkpoint_files(folder: Path, steps: int) -> tuple[Path, Path, Path]:
     )
 
 
-def save_checkpoint(model: BaseAlgorithm, folder: Path, env_id: str) -> Checkpoint:
-    """Model, VecNormalize statistics and replay buffer, under SB3's CheckpointCallback names,
-    and the env id ``env_id`` the model trains on (``env_id.json``, one for the folder)."""
+def save_checkpoint(model: BaseAlgorithm, folder: Path) -> Checkpoint:
+    """Model, VecNormalize statistics and replay buffer, under SB3's CheckpointCallback names
+    (the env id they were trained on is the run's, in its ``config.yml``)."""
     folder.mkdir(parents=True, exist_ok=True)
     model_path, vn_path, rb_path = _checkpoint_files(folder, model.num_timesteps)
-    write_env_id(model_path, env_id)
     vec_normalize = model.get_vec_normalize_env()
     if vec_normalize is not None:
         with atomic_path(vn_path) as tmp:

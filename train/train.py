@@ -365,7 +365,6 @@ def run_session(session: Session, callbacks: Sequence[BaseCallback] = ()) -> Pat
                 CHECKPOINT_PREFIX,
                 save_replay_buffer=cfg.off_policy,
                 save_vecnormalize=normalize is not None,
-                env_id=cfg.env_id,
             )
         )
 
@@ -383,7 +382,7 @@ def run_session(session: Session, callbacks: Sequence[BaseCallback] = ()) -> Pat
                 reset_num_timesteps=checkpoint is None,
             )
     except KeyboardInterrupt:
-        saved = save_checkpoint(model, run_dir / CHECKPOINT_DIR, cfg.env_id)
+        saved = save_checkpoint(model, run_dir / CHECKPOINT_DIR)
         echo(f"interrupted: checkpoint at {saved.steps} steps; continue with --resume {run_dir}")
         raise
     finally:

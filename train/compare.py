@@ -225,6 +225,8 @@ def group_runs(
 
     Runs with equal algorithm, env, env settings, hyperparameters and budget form a group;
     one baseline is made per distinct env setting of the groups (action settings aside).
+    Evaluation settings (``extra``) under which a group's actions or observations mean something
+    else than in its training raise ``ValueError`` (:func:`check_action_meaning`).
     """
     groups: dict[str, list[tuple[Path, RunConfig]]] = {}
     for run in runs:
@@ -241,6 +243,11 @@ def group_runs(
     for members in groups.values():
         cfg = members[0][1]
         kwargs = _eval_kwargs(cfg, disturbances, extra or {})
+        # the members share their training settings (group_key): refuse evaluation settings
+        # under which their actions or observations mean something else, before any runs
+        check_action_meaning(
+            str(members[0][0]), cfg.env_kwargs, EnvConfig.from_kwargs(**kwargs), "env_kwargs"
+        )
         label = f"{cfg.algo} {cfg.env_kwargs.get('action', 'twist')}"
         trained = cfg.env_kwargs.get("disturbances", "none")
         if disturbances is not None and trained != disturbances:
@@ -611,14 +618,6 @@ def earlier_files(out: Path) -> list[Path]:
     return sorted({p for pattern in OUTPUT_FILES for p in out.glob(pattern) if p.is_file()})
 
 
-def _check_action_meaning(agent: Policy) -> None:
-    """Refuse env settings under which an agent's actions or observations mean something else
-    than in its training (the model loader would refuse them after the other policies ran)."""
-    now = EnvConfig.from_kwargs(**agent.env_kwargs)
-    for run in agent.runs:
-        check_action_meaning(str(run), RunConfig.load(run).env_kwargs, now, "env_kwargs")
-
-
 def plan(args: Args) -> Plan:
     """Check ``args`` and what they name (runs, tracks, followers, env settings, the output
     folder) before any episode is driven or any file written.
@@ -662,8 +661,6 @@ def plan(args: Args) -> Plan:
     for disturbances in settings:
         baselines, agents = group_runs(args.runs, disturbances, args.model, args.env_kwargs)
         followers = follower_policies(args.followers, baselines)
-        for agent in agents:
-            _check_action_meaning(agent)
         for policy in followers:
             try:
                 EnvConfig.from_kwargs(**policy.env_kwargs)

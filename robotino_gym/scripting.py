@@ -22,7 +22,6 @@ import argparse
 import ast
 import contextlib
 import dataclasses
-import importlib
 import inspect
 import itertools
 import os
@@ -39,6 +38,7 @@ from typing import Any, TypeVar, cast, get_args, get_origin, get_type_hints
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import load_env_creator
 
 import robotino_gym
 from robotino_gym._optional import require
@@ -260,8 +260,7 @@ def task_kind(env_id: str) -> str:
     (SplineTracking) or ``"path"`` (PathFollowing), the env class's ``kind``."""
     entry_point = gym.spec(canonical_env_id(env_id)).entry_point
     assert isinstance(entry_point, str)  # robotino_gym registers its classes by name
-    module, name = entry_point.split(":")
-    kind: str = getattr(importlib.import_module(module), name).kind
+    kind: str = cast(Any, load_env_creator(entry_point)).kind  # the env class's
     return kind
 
 

@@ -88,3 +88,20 @@ def usage_error(capsys: pytest.CaptureFixture[str]) -> Callable[..., str]:
         return err
 
     return refused
+
+
+@pytest.fixture
+def refused_here(
+    usage_error: Callable[..., str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> Callable[..., str]:
+    """``refused_here(main, argv)``: :func:`usage_error` run from an empty working folder (the
+    test's ``tmp_path``), which the refused command must leave empty, since a script checks its
+    command line before it writes anything; returns the error line."""
+    monkeypatch.chdir(tmp_path)
+
+    def refused(main: Callable[[list[str]], Any], argv: list[str]) -> str:
+        line = usage_error(main, argv)
+        assert list(tmp_path.iterdir()) == [], f"{argv} wrote files before refusing"
+        return line
+
+    return refused

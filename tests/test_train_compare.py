@@ -246,15 +246,9 @@ def test_the_default_output_is_a_new_folder(
     ],
 )
 def test_a_bad_command_line_is_one_error_line(
-    argv: list[str],
-    message: str,
-    tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
-    usage_error: Callable[..., str],
+    argv: list[str], message: str, refused_here: Callable[..., str]
 ) -> None:
-    monkeypatch.chdir(tmp_path)
-    assert usage_error(compare.main, argv).startswith(message)
-    assert list(tmp_path.iterdir()) == []  # refused before anything is written
+    assert refused_here(compare.main, argv).startswith(message)  # before anything is written
 
 
 def test_settings_that_change_an_agents_actions_are_refused_up_front(

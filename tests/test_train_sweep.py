@@ -487,15 +487,10 @@ def test_importances_say_when_they_carry_no_information(values, informative):
         assert "2 completed trials" in note
 
 
-def test_a_bad_option_is_one_error_line(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, usage_error: Callable[..., str]
-) -> None:
-    monkeypatch.chdir(tmp_path)
-    err = usage_error(sw.main, ["--optimize", "-1"])
+def test_a_bad_option_is_one_error_line(refused_here: Callable[..., str]) -> None:
+    err = refused_here(sw.main, ["--optimize", "-1"])  # no study, no run folder
     assert err == "error: optimize must be an int >= 0, got -1\n"
-    assert list(tmp_path.iterdir()) == []  # no study, no run folder
     # the report's comparison sets its runs and folder itself: --out there would be --force'd
     for compare_args in ("--out elsewhere", "--episodes 1 --force", "--out=x"):
         argv = ["--report", "--compare", f"--compare-args={compare_args}"]
-        assert usage_error(sw.main, argv).startswith("error: compare_args: [")
-    assert list(tmp_path.iterdir()) == []
+        assert refused_here(sw.main, argv).startswith("error: compare_args: [")

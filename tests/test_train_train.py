@@ -477,16 +477,10 @@ def test_train_says_when_the_budget_is_rounded_up(
     ],
 )
 def test_a_bad_command_line_is_one_error_line(
-    argv: list[str],
-    message: str,
-    tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
-    usage_error: Callable[..., str],
+    argv: list[str], message: str, refused_here: Callable[..., str]
 ) -> None:
-    monkeypatch.chdir(tmp_path)
     command = [*argv, "--timesteps", "1000"] if "--timesteps" not in argv else argv
-    assert usage_error(tt.main, command).startswith(message)
-    assert list(tmp_path.iterdir()) == []  # refused before the run folder is made
+    assert refused_here(tt.main, command).startswith(message)  # before the run folder is made
 
 
 def test_an_error_inside_training_keeps_its_traceback(

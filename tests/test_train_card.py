@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import runpy
 import shutil
 import sys
@@ -129,25 +130,6 @@ def test_bounds() -> None:
     assert agent_card.check({"x": {"at_most": 1.0}}, {"x": 1.5}) == ["x 1.5 (bound <= 1.0)"]
 
 
-@pytest.mark.parametrize(
-    ("argv", "match"),
-    [
-        (["--ship", "x"], "ship needs a run folder"),
-        (["--tolerances", '{"speed": 1}'], "tolerances: unknown metric"),
-        (["--episodes", "0"], "episodes must be >= 1"),
-        (["--tracks", "nowhere.json"], "tracks must be"),
-        (["--metrics", "speed"], "metrics must be some of"),
-    ],
-)
-def test_bad_input_names_the_option(tmp_path: Path, argv: list[str], match: str) -> None:
-    folder = tmp_path / "agent"
-    shutil.copytree(AGENT, folder)
-    with pytest.raises(ValueError, match=match):
-        agent_card.write_card(agent_card.parse_args(["--folder", str(folder), *argv]))
-    with pytest.raises(ValueError, match="folder must be a run folder"):
-        agent_card.write_card(agent_card.parse_args(["--folder", str(tmp_path / "nowhere")]))
-
-
 def test_an_agent_without_record_or_card_needs_the_options(tmp_path: Path) -> None:
     folder = tmp_path / "agent"
     shutil.copytree(AGENT, folder, ignore=shutil.ignore_patterns(agent_card.CARD_FILE))
@@ -198,6 +180,7 @@ def no_measuring(*args: object, **kwargs: object) -> None:
         (["--sample-episodes", "0"], "sample_episodes must be an int >= 1"),
         (["--ship", "x"], "ship needs a run folder"),
         (["--tracks", "nowhere.json"], "tracks must be"),
+        (["--tolerances", '{"speed": 1}'], "tolerances: unknown metric"),
     ],
 )
 def test_a_bad_command_line_is_a_usage_error_before_any_measuring(
@@ -212,11 +195,18 @@ def test_a_bad_command_line_is_a_usage_error_before_any_measuring(
     shipped_card = (AGENT / agent_card.CARD_FILE).read_text()
     monkeypatch.setattr(baselines.rollout, "run_episodes", no_measuring)
     monkeypatch.setattr(agent_card, "run_episodes", no_measuring)
+    with pytest.raises(ValueError, match=re.escape(match)):  # the library's error
+        agent_card.write_card(agent_card.parse_args(["--folder", str(folder), *argv]))
     line = usage_error(agent_card.main, ["--folder", str(folder), *argv])
     assert match in line
     line = usage_error(run_script(monkeypatch), ["--folder", str(folder), *argv])
     assert match in line
     assert (folder / agent_card.CARD_FILE).read_text() == shipped_card
+
+
+def test_a_folder_that_is_no_run_or_agent_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="folder must be a run folder"):
+        agent_card.write_card(agent_card.parse_args(["--folder", str(tmp_path / "nowhere")]))
 
 
 def test_shipping_over_another_model_is_refused_before_anything_is_copied(
